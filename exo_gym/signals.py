@@ -1,0 +1,102 @@
+"""Sums of sinusoids: the one form of every time signal in the model.
+
+A signal is ``s(t) = offset + sum_k a_k sin(w_k t + p_k) + rand_amp * r``, with up to
+:data:`N_SINES` sinusoids and ``r`` uniform on [0, 1) redrawn once per control period
+(the paper's ``rand(1)`` terms). The reference angle, the two disturbance forces and the
+three leakage flows are each one signal. In the kernel a signal is a row of
+:data:`SIGNAL_WIDTH` float64: ``[offset, a_0, w_0, p_0, ..., a_2, w_2, p_2, rand_amp]``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numba as nb
+import numpy as np
+
+__all__ = ["N_SINES", "SIGNAL_WIDTH", "Signal", "Sine"]
+
+N_SINES = 3
+SIGNAL_WIDTH = 2 + 3 * N_SINES
+
+
+@nb.njit(cache=True, inline="always")
+def signal_value(row, t, r):  # pragma: no cover - compiled
+    """s(t) for a packed row, with held uniform r for the random term."""
+    s = row[0] + row[SIGNAL_WIDTH - 1] * r
+    for k in range(N_SINES):
+        a = row[1 + 3 * k]
+        if a != 0.0:
+            s += a * math.sin(row[2 + 3 * k] * t + row[3 + 3 * k])
+    return s
+
+
+@nb.njit(cache=True, inline="always")
+def signal_derivatives(row, t):  # pragma: no cover - compiled
+    """(s, ds/dt, d2s/dt2) of the deterministic part of a packed row."""
+    s = row[0]
+    ds = 0.0
+    dds = 0.0
+    for k in range(N_SINES):
+        a = row[1 + 3 * k]
+        if a != 0.0:
+            w = row[2 + 3 * k]
+            arg = w * t + row[3 + 3 * k]
+            sn = math.sin(arg)
+            s += a * sn
+            ds += a * w * math.cos(arg)
+            dds -= a * w * w * sn
+    return s, ds, dds
+
+
+@dataclass(frozen=True, slots=True)
+class Sine:
+    """One term ``amplitude * sin(omega * t + phase)``; units of the parent signal."""
+
+    amplitude: float
+    omega_rad_s: float
+    phase_rad: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class Signal:
+    """``offset + sum(sines) + rand_amplitude * U[0, 1)`` in the units of its use."""
+
+    offset: float = 0.0
+    sines: tuple[Sine, ...] = field(default_factory=tuple)
+    rand_amplitude: float = 0.0
+
+    def __post_init__(self) -> None:
+        if len(self.sines) > N_SINES:
+            raise ValueError(f"Signal.sines holds at most {N_SINES} terms, got {len(self.sines)}")
+        vals = [self.offset, self.rand_amplitude] + [v for s in self.sines for v in (s.amplitude, s.omega_rad_s, s.phase_rad)]
+        if not all(math.isfinite(v) for v in vals):
+            raise ValueError("Signal: offset, rand_amplitude and every Sine field must be finite")
+
+    def to_row(self) -> np.ndarray:
+        """Pack into the kernel's row layout."""
+        row = np.zeros(SIGNAL_WIDTH)
+        row[0] = self.offset
+        for k, s in enumerate(self.sines):
+            row[1 + 3 * k : 4 + 3 * k] = (s.amplitude, s.omega_rad_s, s.phase_rad)
+        row[-1] = self.rand_amplitude
+        return row
+
+    @classmethod
+    def from_row(cls, row: np.ndarray) -> Signal:
+        """Inverse of :meth:`to_row` (zero-amplitude terms dropped)."""
+        sines = tuple(
+            Sine(float(row[1 + 3 * k]), float(row[2 + 3 * k]), float(row[3 + 3 * k]))
+            for k in range(N_SINES)
+            if row[1 + 3 * k] != 0.0
+        )
+        return cls(float(row[0]), sines, float(row[-1]))
+
+    def __call__(self, t_s: np.ndarray | float, r: np.ndarray | float = 0.0) -> np.ndarray:
+        """Evaluate at times ``t_s`` with random draws ``r`` (default 0: deterministic part)."""
+        t = np.asarray(t_s, dtype=np.float64)
+        out = self.offset + self.rand_amplitude * np.asarray(r, dtype=np.float64) + 0.0 * t
+        for s in self.sines:
+            out = out + s.amplitude * np.sin(s.omega_rad_s * t + s.phase_rad)
+        return out
