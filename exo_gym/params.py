@@ -113,13 +113,11 @@ class PlantParams:
     stroke_max_m: float = 0.1379
     """Upper end stop of the rod. Not in the paper: y at theta = 130 deg (knee ROM)."""
     charge_pressure_pa: float = 0.5e6
-    """Charge pressure of the anti-cavitation check valves. Not in the paper (see
-    deviations page, item P1: without it the paper's leakages empty the chambers)."""
+    """Lowest chamber pressure, held by ideal anti-cavitation check valves fed at this
+    charge pressure. Not in the paper (deviations page, item P1: without them the
+    paper's leakages empty the chambers)."""
     relief_pressure_pa: float = 21e6
-    """Cracking pressure of the relief valves. Not in the paper (item P1)."""
-    check_valve_gain_m3_per_s_pa: float = 5e-11
-    """Linearised flow gain of the check and relief valves (50 cm^3/s per MPa). Not in
-    the paper (item P1)."""
+    """Highest chamber pressure, held by ideal relief valves. Not in the paper (item P1)."""
     internal_leak_coeff_m3_per_s_pa: float = 0.0
     """Pressure-driven internal leakage Cli*(P1 - P2) on top of the paper's Qli(t).
     Zero in the paper; randomised in the ``random`` scenario."""
@@ -141,7 +139,6 @@ class PlantParams:
             "volume_rod_m3",
             "stroke_max_m",
             "relief_pressure_pa",
-            "check_valve_gain_m3_per_s_pa",
             "initial_pressure_rod_pa",
         )
         _require_nonnegative(

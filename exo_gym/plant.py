@@ -7,23 +7,24 @@ This module is the only place the equations of motion are written. The single en
 State ``x = (y [m], dy/dt [m/s], P1 [Pa], P2 [Pa])``; paper Eqs. (1)-(4)::
 
     m y''  = P1 S1 - P2 S2 - c y' - fe(t) - fh(t)
-    P1'    = beta / (V1 + S1 y) (Q1 - S1 y' - Qli - Cli (P1 - P2) - dle1 + q_cv1 - q_rv1)
-    P2'    = beta / (V2 - S2 y) (S2 y' - Q2 + Qli + Cli (P1 - P2) - dle2 + q_cv2 - q_rv2)
+    P1'    = beta / (V1 + S1 y) (Q1 - S1 y' - Qli - Cli (P1 - P2) - dle1)
+    P2'    = beta / (V2 - S2 y) (S2 y' - Q2 + Qli + Cli (P1 - P2) - dle2)
     Q1 = ks u, Q2 = ks u / rho   if y' >= 0;   Q1 = rho ks u, Q2 = ks u   if y' < 0   (Eq. 3)
     u  = h(t) u_c + delta(t)                                                      (Eq. 4)
 
-``q_cv`` / ``q_rv`` are the anti-cavitation check valves and relief valves this
-project adds (deviation P1 in ``docs/deviations.md``): ``q_cv = G max(P_charge - P, 0)``,
-``q_rv = G max(P - P_relief, 0)``. Without them the paper's positive-mean leakages
-drain both chambers below zero absolute pressure within about one second.
+The project adds ideal anti-cavitation check valves and relief valves (deviation P1
+in ``docs/deviations.md``): after every substep each chamber pressure is projected onto
+``[P_charge, P_relief]`` (the check valve admits, or the relief valve spills, whatever
+flow that takes). Without them the paper's positive-mean leakages drain both chambers
+below zero absolute pressure within about one second.
 
 Time discretisation: the commanded input, the fault values and the ``rand(1)`` draws of
 the leakages are held over one control period ``dt`` (zero-order hold, evaluated at its
 start); fe, fh and the sinusoidal leakage terms are evaluated at every RK4 stage. Each
 control period is integrated by ``n_substeps`` classical RK4 steps. After every substep
 the rod is projected onto its stroke (inelastic end stop: position clamped, velocity
-into the stop zeroed, the ``hit_stop`` flag raised) and pressures onto ``P >= 0``
-(a guard: with the check valves it is inactive in every test scenario).
+into the stop zeroed, the ``hit_stop`` flag raised) and the pressures onto the valve
+limits.
 """
 
 from __future__ import annotations
@@ -42,7 +43,7 @@ __all__ = ["INFO_FIELDS", "OBS_FIELDS", "rhs", "rhs_vector", "step_row"]
 
 # --- packed plant row (order of PlantParams fields) -------------------------------------
 P_MASS, P_FRICTION, P_S1, P_S2, P_BETA, P_KS, P_V1, P_V2 = range(8)
-P_YMIN, P_YMAX, P_PCHARGE, P_PRELIEF, P_GCV, P_CLI, P_P2INIT, P_VALVE = range(8, 16)
+P_YMIN, P_YMAX, P_PCHARGE, P_PRELIEF, P_CLI, P_P2INIT, P_VALVE = range(8, 15)
 assert PLANT_FIELDS[P_VALVE] == "valve_model" and PLANT_FIELDS[P_CLI] == "internal_leak_coeff_m3_per_s_pa"
 N_PLANT = len(PLANT_FIELDS)
 
@@ -185,17 +186,12 @@ def rhs(t, y, v, p1, p2, u, plant, sig, r_li, r_le1, r_le2):  # pragma: no cover
         q1 = rho * ks * u
         q2 = ks * u
 
-    g = plant[P_GCV]
-    pch = plant[P_PCHARGE]
-    prl = plant[P_PRELIEF]
-    q_valves1 = g * (max(pch - p1, 0.0) - max(p1 - prl, 0.0))
-    q_valves2 = g * (max(pch - p2, 0.0) - max(p2 - prl, 0.0))
     q_int = q_li + plant[P_CLI] * (p1 - p2)
 
     vol1 = plant[P_V1] + s1 * y
     vol2 = plant[P_V2] - s2 * y
-    dp1 = beta / vol1 * (q1 - s1 * v - q_int - q_le1 + q_valves1)
-    dp2 = beta / vol2 * (s2 * v - q2 + q_int - q_le2 + q_valves2)
+    dp1 = beta / vol1 * (q1 - s1 * v - q_int - q_le1)
+    dp2 = beta / vol2 * (s2 * v - q2 + q_int - q_le2)
     dv = (p1 * s1 - p2 * s2 - plant[P_FRICTION] * v - fe - fh) / m
     return v, dv, dp1, dp2
 
@@ -207,6 +203,8 @@ def integrate_period(x, t0, dt, nsub, u, plant, sig, r0, r1, r2):  # pragma: no 
     y, v, p1, p2 = x[0], x[1], x[2], x[3]
     ymin = plant[P_YMIN]
     ymax = plant[P_YMAX]
+    pch = plant[P_PCHARGE]
+    prl = plant[P_PRELIEF]
     hit = False
     for s in range(nsub):
         t = t0 + s * hs
@@ -234,8 +232,9 @@ def integrate_period(x, t0, dt, nsub, u, plant, sig, r0, r1, r2):  # pragma: no 
             y = ymax
             v = min(v, 0.0)
             hit = True
-        p1 = max(p1, 0.0)
-        p2 = max(p2, 0.0)
+        # ideal anti-cavitation check valves and relief valves (deviation P1)
+        p1 = min(max(p1, pch), prl)
+        p2 = min(max(p2, pch), prl)
     x[0], x[1], x[2], x[3] = y, v, p1, p2
     return hit
 
