@@ -154,29 +154,42 @@ def observe_rows(mask, x, k, faults, sig, cfg, bound, obs, info):  # pragma: no 
             observe_row(i, x, k, sig, cfg, bound, obs, info, 0.0, 0.0, h, d, False)
 
 
-def _step_all_impl(x, k, plant, sig, faults, keys, cfg, bound, action, obs, reward, terminated, info):  # pragma: no cover
-    for i in nb.prange(x.shape[0]):
-        step_row(i, x, k, plant, sig, faults, keys, cfg, bound, action, obs, reward, terminated, info)
+def _compile(fn, parallel: bool):
+    """njit ``fn`` serial or threaded; distinct names keep numba's on-disk caches apart."""
+    fn.__qualname__ = fn.__name__ = f"{fn.__name__}_{'parallel' if parallel else 'serial'}"
+    return nb.njit(cache=True, parallel=parallel)(fn)
 
 
-def _autoreset_step_impl(
-    pending, x, k, plant, sig, faults, keys, base_keys, episodes, kind, rc, tp, ts, tf, cfg, bound, action, obs, reward, terminated, info
-):  # pragma: no cover
-    for i in nb.prange(x.shape[0]):
-        if pending[i]:
-            episodes[i] += 1
-            _draw_row(i, plant, sig, faults, keys, base_keys, episodes, kind, rc, tp, ts, tf)
-            _init_row(i, x, k, plant, sig, faults, cfg, bound, obs, info)
-            reward[i] = 0.0
-            terminated[i] = False
-        else:
+def _make_step_all(parallel: bool):
+    def step_all(x, k, plant, sig, faults, keys, cfg, bound, action, obs, reward, terminated, info):  # pragma: no cover
+        for i in nb.prange(x.shape[0]):
             step_row(i, x, k, plant, sig, faults, keys, cfg, bound, action, obs, reward, terminated, info)
 
+    return _compile(step_all, parallel)
 
-step_all = nb.njit(cache=True)(_step_all_impl)
-step_all_parallel = nb.njit(cache=True, parallel=True)(_step_all_impl)
-autoreset_step = nb.njit(cache=True)(_autoreset_step_impl)
-autoreset_step_parallel = nb.njit(cache=True, parallel=True)(_autoreset_step_impl)
+
+def _make_autoreset_step(parallel: bool):
+    def autoreset_step(
+        pending, x, k, plant, sig, faults, keys, base_keys, episodes, kind, rc, tp, ts, tf, cfg, bound, action, obs,
+        reward, terminated, info,
+    ):  # pragma: no cover  # fmt: skip
+        for i in nb.prange(x.shape[0]):
+            if pending[i]:
+                episodes[i] += 1
+                _draw_row(i, plant, sig, faults, keys, base_keys, episodes, kind, rc, tp, ts, tf)
+                _init_row(i, x, k, plant, sig, faults, cfg, bound, obs, info)
+                reward[i] = 0.0
+                terminated[i] = False
+            else:
+                step_row(i, x, k, plant, sig, faults, keys, cfg, bound, action, obs, reward, terminated, info)
+
+    return _compile(autoreset_step, parallel)
+
+
+step_all = _make_step_all(False)
+step_all_parallel = _make_step_all(True)
+autoreset_step = _make_autoreset_step(False)
+autoreset_step_parallel = _make_autoreset_step(True)
 
 #: Batches at least this large use the threaded kernels.
 PARALLEL_THRESHOLD = 256

@@ -158,25 +158,20 @@ STEP_STREAM = 1 << 20
 
 # --- dynamics ---------------------------------------------------------------------------
 @nb.njit(cache=True, inline="always")
-def rhs(t, y, v, p1, p2, u, plant, sig, r_li, r_le1, r_le2):  # pragma: no cover - compiled
-    """Time derivative (dy, dv, dP1, dP2) in SI of the plant at time t [s].
+def loads_at(sig, t, r_li, r_le1, r_le2):  # pragma: no cover - compiled
+    """(fe + fh [N], Qli, dle1, dle2 [m^3/s]) at time t with held leakage draws."""
+    f_ext = signal_value(sig[S_FE], t, 0.0) + signal_value(sig[S_FH], t, 0.0)
+    return f_ext, signal_value(sig[S_QLI], t, r_li), signal_value(sig[S_LE1], t, r_le1), signal_value(sig[S_LE2], t, r_le2)
 
-    ``u`` is the applied valve input (after the fault), ``plant`` a packed
-    :class:`~exo_gym.params.PlantParams` row, ``sig`` the packed signal bank, ``r_*`` the
-    held uniform draws of the three leakages.
-    """
-    m = plant[P_MASS]
+
+@nb.njit(cache=True, inline="always")
+def rhs_loaded(y, v, p1, p2, u, plant, f_ext, q_li, q_le1, q_le2):  # pragma: no cover - compiled
+    """Time derivative (dy, dv, dP1, dP2) in SI for given external loads (see :func:`rhs`)."""
     s1 = plant[P_S1]
     s2 = plant[P_S2]
     beta = plant[P_BETA]
     ks = plant[P_KS]
     rho = s1 / s2
-    fe = signal_value(sig[S_FE], t, 0.0)
-    fh = signal_value(sig[S_FH], t, 0.0)
-    q_li = signal_value(sig[S_QLI], t, r_li)
-    q_le1 = signal_value(sig[S_LE1], t, r_le1)
-    q_le2 = signal_value(sig[S_LE2], t, r_le2)
-
     # Valve law, paper Eq. (3): the flow gain depends on the direction of motion.
     forward = v >= 0.0 if plant[P_VALVE] == 0.0 else u >= 0.0
     if forward:
@@ -185,20 +180,31 @@ def rhs(t, y, v, p1, p2, u, plant, sig, r_li, r_le1, r_le2):  # pragma: no cover
     else:
         q1 = rho * ks * u
         q2 = ks * u
-
     q_int = q_li + plant[P_CLI] * (p1 - p2)
-
-    vol1 = plant[P_V1] + s1 * y
-    vol2 = plant[P_V2] - s2 * y
-    dp1 = beta / vol1 * (q1 - s1 * v - q_int - q_le1)
-    dp2 = beta / vol2 * (s2 * v - q2 + q_int - q_le2)
-    dv = (p1 * s1 - p2 * s2 - plant[P_FRICTION] * v - fe - fh) / m
+    dp1 = beta / (plant[P_V1] + s1 * y) * (q1 - s1 * v - q_int - q_le1)
+    dp2 = beta / (plant[P_V2] - s2 * y) * (s2 * v - q2 + q_int - q_le2)
+    dv = (p1 * s1 - p2 * s2 - plant[P_FRICTION] * v - f_ext) / plant[P_MASS]
     return v, dv, dp1, dp2
 
 
 @nb.njit(cache=True, inline="always")
+def rhs(t, y, v, p1, p2, u, plant, sig, r_li, r_le1, r_le2):  # pragma: no cover - compiled
+    """Time derivative (dy, dv, dP1, dP2) in SI of the plant at time t [s].
+
+    ``u`` is the applied valve input (after the fault), ``plant`` a packed
+    :class:`~exo_gym.params.PlantParams` row, ``sig`` the packed signal bank, ``r_*`` the
+    held uniform draws of the three leakages.
+    """
+    f_ext, q_li, q_le1, q_le2 = loads_at(sig, t, r_li, r_le1, r_le2)
+    return rhs_loaded(y, v, p1, p2, u, plant, f_ext, q_li, q_le1, q_le2)
+
+
+@nb.njit(cache=True, inline="always")
 def integrate_period(x, t0, dt, nsub, u, plant, sig, r0, r1, r2):  # pragma: no cover - compiled
-    """Advance state row ``x`` in place over one control period; return hit_stop."""
+    """Advance state row ``x`` in place over one control period; return hit_stop.
+
+    The loads are evaluated once per distinct stage time (2 nsub + 1 per period).
+    """
     hs = dt / nsub
     y, v, p1, p2 = x[0], x[1], x[2], x[3]
     ymin = plant[P_YMIN]
@@ -206,19 +212,19 @@ def integrate_period(x, t0, dt, nsub, u, plant, sig, r0, r1, r2):  # pragma: no 
     pch = plant[P_PCHARGE]
     prl = plant[P_PRELIEF]
     hit = False
+    fa, la, lb, lc = loads_at(sig, t0, r0, r1, r2)
     for s in range(nsub):
         t = t0 + s * hs
-        k1y, k1v, k1a, k1b = rhs(t, y, v, p1, p2, u, plant, sig, r0, r1, r2)
-        th = t + 0.5 * hs
-        k2y, k2v, k2a, k2b = rhs(
-            th, y + 0.5 * hs * k1y, v + 0.5 * hs * k1v, p1 + 0.5 * hs * k1a, p2 + 0.5 * hs * k1b, u, plant, sig, r0, r1, r2
+        fm, ma, mb, mc = loads_at(sig, t + 0.5 * hs, r0, r1, r2)
+        fz, za, zb, zc = loads_at(sig, t + hs, r0, r1, r2)
+        k1y, k1v, k1a, k1b = rhs_loaded(y, v, p1, p2, u, plant, fa, la, lb, lc)
+        k2y, k2v, k2a, k2b = rhs_loaded(
+            y + 0.5 * hs * k1y, v + 0.5 * hs * k1v, p1 + 0.5 * hs * k1a, p2 + 0.5 * hs * k1b, u, plant, fm, ma, mb, mc
         )
-        k3y, k3v, k3a, k3b = rhs(
-            th, y + 0.5 * hs * k2y, v + 0.5 * hs * k2v, p1 + 0.5 * hs * k2a, p2 + 0.5 * hs * k2b, u, plant, sig, r0, r1, r2
+        k3y, k3v, k3a, k3b = rhs_loaded(
+            y + 0.5 * hs * k2y, v + 0.5 * hs * k2v, p1 + 0.5 * hs * k2a, p2 + 0.5 * hs * k2b, u, plant, fm, ma, mb, mc
         )
-        k4y, k4v, k4a, k4b = rhs(
-            t + hs, y + hs * k3y, v + hs * k3v, p1 + hs * k3a, p2 + hs * k3b, u, plant, sig, r0, r1, r2
-        )
+        k4y, k4v, k4a, k4b = rhs_loaded(y + hs * k3y, v + hs * k3v, p1 + hs * k3a, p2 + hs * k3b, u, plant, fz, za, zb, zc)
         c = hs / 6.0
         y += c * (k1y + 2.0 * k2y + 2.0 * k3y + k4y)
         v += c * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
@@ -235,6 +241,7 @@ def integrate_period(x, t0, dt, nsub, u, plant, sig, r0, r1, r2):  # pragma: no 
         # ideal anti-cavitation check valves and relief valves (deviation P1)
         p1 = min(max(p1, pch), prl)
         p2 = min(max(p2, pch), prl)
+        fa, la, lb, lc = fz, za, zb, zc
     x[0], x[1], x[2], x[3] = y, v, p1, p2
     return hit
 
