@@ -1,0 +1,154 @@
+"""Stable-Baselines3 ``VecEnv`` over the native batch, so SB3 trains on it directly.
+
+SB3's vector API differs from Gymnasium's: an env that ends is reset *in the same
+step*; the returned observation is the new episode's first one, the last observation
+of the finished episode is in ``infos[i]["terminal_observation"]``, and
+``infos[i]["TimeLimit.truncated"]`` tells a time-limit end from a termination. Sub-env
+``i`` seeded ``s`` reproduces a single env seeded ``s``, as in
+:class:`exo_gym.vector.ExoKneeEHAVectorEnv`.
+
+Usage::
+
+    from exo_gym.sb3 import ExoKneeSB3VecEnv
+    venv = ExoKneeSB3VecEnv(num_envs=8, scenario="random")
+    model = stable_baselines3.SAC("MlpPolicy", venv)
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from typing import Any
+
+import numpy as np
+from gymnasium.utils import seeding
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
+
+from exo_gym.batch import Batch, seed_to_base_key
+from exo_gym.env import apply_reset_options, make_config, validate_actions
+from exo_gym.plant import INFO_FIELDS
+from exo_gym.vector import ExoKneeEHAVectorEnv
+
+__all__ = ["ExoKneeSB3VecEnv"]
+
+_INFO_KEYS = tuple(f for f in INFO_FIELDS if f != "nonfinite")
+
+
+class ExoKneeSB3VecEnv(VecEnv):
+    """SB3 ``VecEnv`` of ``num_envs`` knee joints (same-step autoreset).
+
+    Args:
+        num_envs: number of sub-envs.
+        max_episode_steps: truncation horizon in control periods (default 20000 = 10 s).
+        info_keys: per-step info entries copied into each env's info dict (SI); empty
+            by default, since building 14 floats per env per step costs more than the
+            physics. The terminal entries are always present.
+        **kwargs: arguments of :class:`exo_gym.env.ExoKneeEHAEnv` (``scenario`` etc.).
+    """
+
+    def __init__(
+        self, num_envs: int, max_episode_steps: int = 20000, info_keys: Sequence[str] = (), **kwargs: Any
+    ) -> None:
+        probe = ExoKneeEHAVectorEnv(1, max_episode_steps=max_episode_steps, **kwargs)  # validates the arguments
+        kwargs.pop("render_mode", None)
+        scenario = kwargs.pop("scenario", "random")
+        self.config = make_config(scenario, **kwargs)
+        unknown = set(info_keys) - set(_INFO_KEYS)
+        if unknown:
+            raise ValueError(f"info_keys: unknown {sorted(unknown)}; valid are {list(_INFO_KEYS)}")
+        self._info_idx = [(k, INFO_FIELDS.index(k)) for k in info_keys]
+        self.num_envs = num_envs
+        self.render_mode = None
+        super().__init__(num_envs, probe.single_observation_space, probe.single_action_space)
+        self.max_episode_steps = int(max_episode_steps)
+        self._batch = Batch(num_envs, self.config)
+        self._rng = np.random.default_rng()
+        self._actions = np.zeros(num_envs)
+        self._started = False
+
+    @property
+    def nominal_params(self):  # noqa: D102 - mirrors the single env
+        return self.config.plant
+
+    @property
+    def dt(self) -> float:
+        """Control period [s]."""
+        return self.config.control_period_s
+
+    @property
+    def k_c(self) -> float:
+        """Tracking-error bound k_c [m]."""
+        return self.config.k_c_m
+
+    def reset(self) -> np.ndarray:
+        """Reset every sub-env; seeds (:meth:`seed`) and options (:meth:`set_options`) apply once."""
+        b = self._batch
+        for i, s in enumerate(self._seeds):
+            if s is not None or not self._started:
+                rng = seeding.np_random(s)[0] if s is not None else self._rng
+                b.base_keys[i] = seed_to_base_key(rng)
+                b.episodes[i] = 0
+            else:
+                b.episodes[i] += 1
+        self._started = True
+        b.reset(np.ones(self.num_envs, dtype=bool))
+        for i, opts in enumerate(self._options):
+            if opts:
+                apply_reset_options(b, i, opts)
+        self._reset_seeds()
+        self._reset_options()
+        return b.obs.copy()
+
+    def step_async(self, actions: np.ndarray) -> None:
+        """Store actions (validated now, so a bad action fails at its source)."""
+        self._actions = validate_actions(actions, self.num_envs)
+
+    def step_wait(self):
+        """Step all sub-envs, resetting finished ones in the same call."""
+        b = self._batch
+        b.step(self._actions)
+        if b.info[:, -1].any():
+            b.check_finite()
+        obs = b.obs.copy()
+        rewards = b.reward.astype(np.float32)
+        truncated = b.k >= self.max_episode_steps
+        dones = b.terminated | truncated
+        infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
+        if self._info_idx:
+            for i in range(self.num_envs):
+                infos[i] = {k: float(b.info[i, j]) for k, j in self._info_idx}
+        if dones.any():
+            done_idx = np.flatnonzero(dones)
+            for i in done_idx:
+                infos[i]["terminal_observation"] = obs[i].copy()
+                infos[i]["TimeLimit.truncated"] = bool(truncated[i] and not b.terminated[i])
+            b.episodes[done_idx] += 1
+            b.reset(dones)
+            obs[done_idx] = b.obs[done_idx]
+        return obs, rewards, dones, infos
+
+    def close(self) -> None:
+        """Nothing to release."""
+
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        """Attributes are shared by all sub-envs (``config``, ``dt``, ``k_c``, ...)."""
+        return [getattr(self, attr_name)] * len(self._get_indices(indices))
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        """Not supported: the sub-envs share one configuration."""
+        raise AttributeError(f"cannot set {attr_name!r}: sub-envs of ExoKneeSB3VecEnv share one configuration")
+
+    def env_method(self, method_name: str, *method_args, indices: VecEnvIndices = None, **method_kwargs) -> list[Any]:
+        """Call a method of this VecEnv once per requested index."""
+        fn = getattr(self, method_name)
+        return [fn(*method_args, **method_kwargs) for _ in self._get_indices(indices)]
+
+    def env_is_wrapped(self, wrapper_class: type, indices: VecEnvIndices = None) -> list[bool]:
+        """Sub-envs carry no Gymnasium wrappers."""
+        return [False] * len(self._get_indices(indices))
+
+    def _get_indices(self, indices: VecEnvIndices) -> Iterable[int]:
+        if indices is None:
+            return range(self.num_envs)
+        if isinstance(indices, int):
+            return [indices]
+        return indices
