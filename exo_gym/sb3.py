@@ -152,3 +152,91 @@ class ExoKneeSB3VecEnv(VecEnv):
         if isinstance(indices, int):
             return [indices]
         return indices
+
+
+class ExoKneeResidualSB3VecEnv(ExoKneeSB3VecEnv):
+    """:class:`ExoKneeSB3VecEnv` with :class:`exo_gym.wrappers.ResidualAction` semantics.
+
+    The batched base controller runs at every control tick for all sub-envs in one
+    call; the agent's residual is held for ``decision_period`` ticks; the reward is the
+    mean over the ticks until the sub-env's episode ended. A sub-env that ends within an
+    agent step keeps being integrated (unobserved) until the step is over, then is
+    reset; its ``terminal_observation`` is the one at its last tick.
+
+    Args:
+        num_envs: number of sub-envs.
+        base_factory: ``f(env) -> controller`` building the batched base controller from
+            this VecEnv (e.g. ``lambda e: baselines.make_controller("blf-ftc", e)``), or
+            ``None`` for no base.
+        scale: residual authority.
+        decision_period: control ticks per agent step.
+        **kwargs: as for :class:`ExoKneeSB3VecEnv`.
+    """
+
+    def __init__(self, num_envs: int, base_factory=None, scale: float = 0.2, decision_period: int = 1, **kwargs: Any):
+        from exo_gym.wrappers import check_residual_args, extended_observation_space
+
+        super().__init__(num_envs, **kwargs)
+        self.scale, self.decision_period = check_residual_args(scale, decision_period)
+        self.observation_space = extended_observation_space(self.observation_space)
+        self.base = None if base_factory is None else base_factory(self)
+        self._a_base = np.zeros(num_envs)
+        self._episode_start = np.ones(num_envs, dtype=bool)
+
+    def _base_actions(self, obs: np.ndarray) -> np.ndarray:
+        if self.base is None:
+            return np.zeros(self.num_envs)
+        a, _ = self.base.predict(obs, episode_start=self._episode_start)
+        self._episode_start[:] = False
+        return np.asarray(a, dtype=np.float64).reshape(self.num_envs)
+
+    def reset(self) -> np.ndarray:
+        """Reset all sub-envs and the base controller."""
+        obs = super().reset()
+        self._episode_start[:] = True
+        self._a_base = self._base_actions(obs)
+        return np.concatenate([obs, self._a_base[:, None].astype(np.float32)], axis=1)
+
+    def step_wait(self):
+        """Run ``decision_period`` control ticks with the held residuals."""
+        from exo_gym.wrappers import combine
+
+        b = self._batch
+        n = self.num_envs
+        a_res = self._actions
+        total = np.zeros(n)
+        ticks = np.zeros(n)
+        done = np.zeros(n, dtype=bool)
+        terminated = np.zeros(n, dtype=bool)
+        terminal_obs = np.zeros((n, b.obs.shape[1] + 1), dtype=np.float32)
+        applied = np.zeros(n)
+        for tick in range(self.decision_period):
+            combine(self._a_base, a_res, self.scale, out=applied)
+            b.step(applied)
+            if b.info[:, -1].any():
+                b.check_finite()
+            live = ~done
+            total[live] += b.reward[live]
+            ticks[live] += 1
+            ended = live & (b.terminated | (b.k >= self.max_episode_steps))
+            if ended.any():
+                terminal_obs[ended, :-1] = b.obs[ended]
+                terminal_obs[ended, -1] = self._a_base[ended]  # the base action of the last tick
+                terminated |= ended & b.terminated
+                done |= ended
+            if tick == self.decision_period - 1 or done.all():
+                break
+            self._a_base = self._base_actions(b.obs)  # one call per tick: the base's integrators advance once
+        infos: list[dict[str, Any]] = [{} for _ in range(n)]
+        if done.any():
+            idx = np.flatnonzero(done)
+            for i in idx:
+                infos[i]["terminal_observation"] = terminal_obs[i].copy()
+                infos[i]["TimeLimit.truncated"] = bool(not terminated[i])
+            b.episodes[idx] += 1
+            b.reset(done)
+            self._episode_start[idx] = True
+        obs = b.obs.copy()
+        self._a_base = self._base_actions(obs)
+        rewards = (total / ticks).astype(np.float32)
+        return np.concatenate([obs, self._a_base[:, None].astype(np.float32)], axis=1), rewards, done, infos

@@ -1,0 +1,157 @@
+"""Throughput of exo-gym, measured against peers in the same process.
+
+Prints env-steps per second of
+
+* the single env through ``gym.make`` vs gymnasium's ``Pendulum-v1`` (issue 2 target:
+  ratio >= 0.5), both with pre-drawn uniform random actions and reset on episode end;
+* the native vector env at N = 1, 64, 1024, 8192 (target at 1024: >= 2e6);
+* gymnasium's ``SyncVectorEnv`` over the single env at N = 64 and 1024 (target: the
+  native env >= 20x faster at N = 1024);
+* the bare compiled kernel over a batch of 1024 (the ceiling);
+* the closed loop: native vector env driven by the batched BLF-FTC controller
+  (target >= 1e6).
+
+Usage: ``python benchmarks/throughput.py [--quick] [--json FILE]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+
+import gymnasium as gym
+import numpy as np
+
+import exo_gym
+from exo_gym.batch import Batch, EnvConfig
+
+
+def _timed(fn, min_seconds: float) -> tuple[int, float]:
+    """Call fn(n) with growing n until one call lasts at least min_seconds; return (n, seconds)."""
+    n = 1
+    while True:
+        t0 = time.perf_counter()
+        fn(n)
+        dt = time.perf_counter() - t0
+        if dt >= min_seconds:
+            return n, dt
+        n = max(2 * n, int(n * 1.2 * min_seconds / max(dt, 1e-6)))
+
+
+def single_env_rate(env_id: str, seconds: float, **kwargs) -> float:
+    env = gym.make(env_id, **kwargs)
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    low, high = env.action_space.low, env.action_space.high
+    actions = rng.uniform(low, high, (1 << 16, *env.action_space.shape)).astype(np.float32)
+
+    def run(n: int) -> None:
+        for i in range(n):
+            _, _, term, trunc, _ = env.step(actions[i & 0xFFFF])
+            if term or trunc:
+                env.reset()
+
+    run(100)
+    n, dt = _timed(run, seconds)
+    env.close()
+    return n / dt
+
+
+def vector_rate(venv, seconds: float) -> float:
+    n_envs = venv.num_envs
+    venv.reset(seed=0)
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(-1, 1, (64, n_envs, 1)).astype(np.float32)
+
+    def run(n: int) -> None:
+        for i in range(n):
+            venv.step(actions[i & 63])
+
+    run(3)
+    n, dt = _timed(run, seconds)
+    venv.close()
+    return n * n_envs / dt
+
+
+def kernel_rate(n_envs: int, seconds: float) -> float:
+    b = Batch(n_envs, EnvConfig())
+    b.base_keys[:] = np.arange(n_envs, dtype=np.uint64)
+    b.reset(np.ones(n_envs, dtype=bool))
+    a = np.zeros(n_envs)
+
+    def run(n: int) -> None:
+        for _ in range(n):
+            b.step(a)
+
+    run(3)
+    n, dt = _timed(run, seconds)
+    return n * n_envs / dt
+
+
+def closed_loop_rate(n_envs: int, seconds: float, controller: str = "blf-ftc") -> float | None:
+    try:
+        from baselines import make_controller
+    except ImportError:
+        return None
+    venv = gym.make_vec(exo_gym.ENV_ID, num_envs=n_envs, vectorization_mode="vector_entry_point")
+    ctrl = make_controller(controller, venv)
+    obs, _ = venv.reset(seed=0)
+    state = {"obs": obs}
+
+    def run(n: int) -> None:
+        o = state["obs"]
+        for _ in range(n):
+            a, _ = ctrl.predict(o)
+            o, _, term, trunc, _ = venv.step(a)
+            done = term | trunc
+            if done.any():
+                ctrl.reset(done)
+        state["obs"] = o
+
+    run(3)
+    n, dt = _timed(run, seconds)
+    return n * n_envs / dt
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="shorter timings (0.3 s per figure instead of 2 s)")
+    parser.add_argument("--json", metavar="FILE", help="also write the figures to FILE")
+    args = parser.parse_args()
+    sec = 0.3 if args.quick else 2.0
+    rows: dict[str, float | None] = {}
+
+    def show(name: str, value: float | None, note: str = "") -> None:
+        rows[name] = value
+        text = "n/a" if value is None else f"{value:14.2f}" if "ratio" in name else f"{value:14,.0f}"
+        print(f"{name:52s} {text:>14s}  {note}", flush=True)
+
+    print(f"exo-gym {exo_gym.__version__}, python {platform.python_version()}, {platform.machine()}")
+    print(f"{'measurement':52s} {'env-steps/s':>14s}")
+    ours = single_env_rate(exo_gym.ENV_ID, sec)
+    pend = single_env_rate("Pendulum-v1", sec)
+    show("single env, gym.make, random actions", ours)
+    show("Pendulum-v1, gym.make, random actions", pend)
+    show("  ratio exo-gym / Pendulum (target >= 0.5)", ours / pend)
+    native = {}
+    for n in (1, 64, 1024, 8192):
+        venv = gym.make_vec(exo_gym.ENV_ID, num_envs=n, vectorization_mode="vector_entry_point")
+        native[n] = vector_rate(venv, sec)
+        show(f"native vector env, N = {n}", native[n], "(target >= 2,000,000)" if n == 1024 else "")
+    sync = {}
+    for n in (64, 1024):
+        venv = gym.make_vec(exo_gym.ENV_ID, num_envs=n, vectorization_mode="sync")
+        sync[n] = vector_rate(venv, sec)
+        show(f"SyncVectorEnv over the single env, N = {n}", sync[n])
+    show("  ratio native / SyncVectorEnv at N = 1024 (target >= 20)", native[1024] / sync[1024])
+    show("bare kernel (Batch.step), N = 1024: the ceiling", kernel_rate(1024, sec))
+    show("closed loop: native vector env + batched blf-ftc, N = 1024", closed_loop_rate(1024, sec), "(target >= 1,000,000)")
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(rows, fh, indent=2)
+
+
+if __name__ == "__main__":
+    main()
