@@ -88,9 +88,9 @@ class FaultSchedule:
         """(h(t), delta(t)) at the given times, by the kernel's own rule."""
         packed = self.to_array()
         t = np.atleast_1d(np.asarray(t_s, dtype=np.float64))
-        h = np.empty_like(t)
-        d = np.empty_like(t)
-        for i, ti in enumerate(t):
+        h = np.empty(t.size)
+        d = np.empty(t.size)
+        for i, ti in enumerate(t.ravel()):
             h[i], d[i] = fault_values(packed, ti, delta_max)
         return h.reshape(np.shape(t_s)), d.reshape(np.shape(t_s))
 
