@@ -1,0 +1,80 @@
+"""What a model-based controller may know about the plant, derived from :func:`exo_gym.plant.rhs`.
+
+The dynamics are written once, in :mod:`exo_gym.plant`. A controller's model terms are
+obtained by evaluating that right-hand side at the *nominal* parameters with a zero
+signal bank (no disturbance forces, no leakages), never by re-typing the equations:
+
+* ``x3 = (P1 S1 - P2 S2) / m`` [m/s^2] and ``dx3/dt = g3(x) + g4(x) u + g5(t)``
+  (paper Eq. 5);
+* ``g3 = dx3/dt(u = 0)`` and ``g4 = dx3/dt(u = 1) - dx3/dt(u = 0)``, exact because the
+  RHS is linear in ``u`` within one branch of the valve law (3). The branch is chosen
+  as the plant chooses it: with the ``velocity_sign`` valve model both differences
+  ``dx3(+1) - dx3(0)`` and ``dx3(0) - dx3(-1)`` give the gain of the current direction
+  of motion (model notes 3e); with ``input_sign`` they differ, and the controller
+  picks the one matching the sign of the input it is about to apply.
+
+Also here: the affine map from the normalised observation back to SI, derived from
+:func:`exo_gym.env.observation_to_si` so that the scaling exists once.
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+from exo_gym.batch import EnvConfig
+from exo_gym.env import observation_to_si
+from exo_gym.plant import N_SIGNALS, P_MASS, P_S1, P_S2, rhs
+from exo_gym.signals import SIGNAL_WIDTH
+
+__all__ = ["ZERO_SIGNALS", "observation_affine", "x3_terms", "x3_terms_py"]
+
+#: Signal bank with every signal zero: the controller's model has no fe, fh or leakage.
+ZERO_SIGNALS = np.zeros((N_SIGNALS, SIGNAL_WIDTH))
+
+
+def observation_affine(config: EnvConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(scale, shift) with ``si = obs * scale + shift`` for the 8 observation entries.
+
+    Derived by evaluating :func:`exo_gym.env.observation_to_si` on zero and unit inputs.
+    """
+    n = 8
+    zero = observation_to_si(np.zeros(n), config)
+    one = observation_to_si(np.ones(n), config)
+    keys = list(zero)
+    shift = np.array([zero[k] for k in keys], dtype=np.float64)
+    scale = np.array([one[k] for k in keys], dtype=np.float64) - shift
+    return scale, shift
+
+
+@nb.njit(cache=True, inline="always")
+def x3_dot(y, v, p1, p2, u, plant, sig0):  # pragma: no cover - compiled
+    """dx3/dt [m/s^3] of the nominal model at input ``u``, from the plant's RHS."""
+    _, _, dp1, dp2 = rhs(0.0, y, v, p1, p2, u, plant, sig0, 0.0, 0.0, 0.0)
+    return (plant[P_S1] * dp1 - plant[P_S2] * dp2) / plant[P_MASS]
+
+
+@nb.njit(cache=True, inline="always")
+def x3_terms(y, v, p1, p2, plant, sig0):  # pragma: no cover - compiled
+    """(x3 [m/s^2], g3 [m/s^3], g4 for u > 0, g4 for u < 0 [m/s^3 per valve unit])."""
+    x3 = (p1 * plant[P_S1] - p2 * plant[P_S2]) / plant[P_MASS]
+    f0 = x3_dot(y, v, p1, p2, 0.0, plant, sig0)
+    g4_pos = x3_dot(y, v, p1, p2, 1.0, plant, sig0) - f0
+    g4_neg = f0 - x3_dot(y, v, p1, p2, -1.0, plant, sig0)
+    return x3, f0, g4_pos, g4_neg
+
+
+def x3_terms_py(y: float, v: float, p1: float, p2: float, plant: np.ndarray) -> tuple[float, float, float, float]:
+    """Python entry to :func:`x3_terms` (for tests and documentation)."""
+    return x3_terms(float(y), float(v), float(p1), float(p2), plant, ZERO_SIGNALS)
+
+
+@nb.njit(cache=True, inline="always")
+def input_for(num, g4_pos, g4_neg):  # pragma: no cover - compiled
+    """The valve input u with ``g4(u) * u = num``, g4 the gain of u's own sign."""
+    u = num / g4_pos
+    if u < 0.0:
+        u = num / g4_neg
+        if u > 0.0:  # only possible if the gains disagree in sign: no valid branch
+            u = 0.0
+    return u

@@ -1,0 +1,78 @@
+"""Smoke tests of the exo-gym command line on short horizons."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from baselines import CONTROLLERS
+from baselines.cli import main, parse_seeds
+
+
+def test_list_prints_every_controller(capsys):
+    assert main(["--list"]) == 0
+    assert capsys.readouterr().out.split() == CONTROLLERS
+
+
+@pytest.mark.parametrize(("text", "seeds"), [("0-3", [0, 1, 2, 3]), ("7", [7]), (" 2-2 ", [2])])
+def test_parse_seeds(text, seeds):
+    assert parse_seeds(text) == seeds
+
+
+@pytest.mark.parametrize("text", ["3-1", "a-b", "1-2-3", "-1", ""])
+def test_malformed_seeds_error_names_the_form(text):
+    with pytest.raises(ValueError, match="'A-B'"):
+        parse_seeds(text)
+
+
+def test_evaluate_unknown_controller_lists_choices(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["evaluate", "--controller", "lqr", "--seeds", "0"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "unknown controller 'lqr'" in err and all(name in err for name in CONTROLLERS)
+
+
+def test_evaluate_malformed_seeds_is_a_usage_error(capsys):
+    with pytest.raises(SystemExit):
+        main(["evaluate", "--controller", "pid", "--seeds", "5-2"])
+    assert "malformed --seeds" in capsys.readouterr().err
+
+
+def test_evaluate_bad_scenario(capsys):
+    with pytest.raises(SystemExit):
+        main(["evaluate", "--controller", "pid", "--scenario", "moon"])
+    assert "paper, random" in capsys.readouterr().err
+
+
+def test_evaluate_json(capsys):
+    assert main(["evaluate", "--controller", "blf-ftc", "--scenario", "random", "--seeds", "0-1",
+                 "--max-steps", "300", "--json", "--quiet"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    for key in ("rmse_m", "max_abs_error_m", "violation_fraction", "terminated_fraction", "u_rms"):
+        assert key in res
+    assert [p["seed"] for p in res["per_seed"]] == [0, 1]
+    assert all(p["n_steps"] == 300 for p in res["per_seed"])
+    assert 0 < res["rmse_m"] < 5e-4 and res["violation_fraction"] == 0.0
+
+
+def test_evaluate_text(capsys):
+    assert main(["evaluate", "--controller", "pid", "--scenario", "paper", "--seeds", "0", "--max-steps", "100"]) == 0
+    out = capsys.readouterr().out
+    assert "rmse_m" in out and "terminated_fraction" in out
+
+
+def test_paper_writes_figures_and_metrics(tmp_path, capsys):
+    out = tmp_path / "paper"
+    assert main(["paper", "--out", str(out), "--max-steps", "400", "--quiet"]) == 0
+    table = capsys.readouterr().out
+    assert "| blf-ftc | [0,2) |" in table
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert list(metrics["controllers"]) == CONTROLLERS
+    w = metrics["controllers"]["blf-ftc"]["windows"]["[0,2)"]
+    assert w["n_steps"] == 400 and w["violations"] == 0 and w["max_abs_error_m"] < 5e-4
+    assert metrics["controllers"]["blf-ftc-paper"]["terminated"] is True
+    for name in ("fig3_geometry.png", "fig4_tracking.png", "fig5_error.png", "fig6_input.png",
+                 "fig7_tracking_noftc.png", "fig8_error_noftc.png"):
+        assert (out / name).stat().st_size > 1000, name
