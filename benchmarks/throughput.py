@@ -98,17 +98,16 @@ def closed_loop_rate(n_envs: int, seconds: float, controller: str = "blf-ftc") -
     venv = gym.make_vec(exo_gym.ENV_ID, num_envs=n_envs, vectorization_mode="vector_entry_point")
     ctrl = make_controller(controller, venv)
     obs, _ = venv.reset(seed=0)
-    state = {"obs": obs}
+    state = {"obs": obs, "start": np.ones(n_envs, dtype=bool), "pending": np.zeros(n_envs, dtype=bool)}
 
     def run(n: int) -> None:
-        o = state["obs"]
+        o, start, pending = state["obs"], state["start"], state["pending"]
         for _ in range(n):
-            a, _ = ctrl.predict(o)
+            a, _ = ctrl.predict(o, episode_start=start)
             o, _, term, trunc, _ = venv.step(a)
-            done = term | trunc
-            if done.any():
-                ctrl.reset(done)
-        state["obs"] = o
+            # NEXT_STEP autoreset: an env that ended returns its first observation one step later
+            start, pending = pending, term | trunc
+        state.update(obs=o, start=start, pending=pending)
 
     run(3)
     n, dt = _timed(run, seconds)
