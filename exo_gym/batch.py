@@ -56,7 +56,8 @@ class EnvConfig:
     k_c_m: float = 5e-4
     u_max: float = 800.0
     termination_multiple: float = 10.0
-    reward_weights: tuple[float, float, float] = (0.5, 0.5, 0.01)
+    reward_weights: tuple[float, float, float, float] = (0.25, 0.25, 0.5, 0.01)
+    """(track, barrier, violation, effort) weights of the reward (``plant.step_row``)."""
     delta_max: float = 10.0
     velocity_scale_m_s: float = 0.5
     pressure_scale_pa: float = 1e7
@@ -78,13 +79,15 @@ class EnvConfig:
                 g.l7_m,
                 g.theta_offset_rad,
                 self.termination_multiple,
-                *self.reward_weights,
+                *self.reward_weights[:2],
+                self.reward_weights[3],
                 y_mid,
                 y_half,
                 self.velocity_scale_m_s,
                 self.pressure_scale_pa,
                 self.accel_scale_m_s2,
                 self.delta_max,
+                self.reward_weights[2],
             ],
             dtype=np.float64,
         )

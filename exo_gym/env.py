@@ -45,7 +45,7 @@ def make_config(
     k_c_m: float = 5e-4,
     u_max: float = 800.0,
     termination_multiple: float = 10.0,
-    reward_weights: tuple[float, float, float] = (0.5, 0.5, 0.01),
+    reward_weights: tuple[float, float, float, float] = (0.25, 0.25, 0.5, 0.01),
     delta_max: float = 10.0,
 ) -> EnvConfig:
     """Validate the constructor arguments shared by the single and the vector env."""
@@ -73,8 +73,10 @@ def make_config(
         raise ValueError(f"termination_multiple must be >= 1 (a multiple of k_c), got {termination_multiple}")
     delta_max = _positive("delta_max", delta_max)
     w = tuple(float(v) for v in reward_weights)
-    if len(w) != 3 or not all(math.isfinite(v) and v >= 0 for v in w):
-        raise ValueError(f"reward_weights must be three non-negative numbers (track, barrier, effort), got {reward_weights!r}")
+    if len(w) != 4 or not all(math.isfinite(v) and v >= 0 for v in w):
+        raise ValueError(
+            f"reward_weights must be four non-negative numbers (track, barrier, violation, effort), got {reward_weights!r}"
+        )
     return EnvConfig(
         scenario=scenario,
         plant=plant,
@@ -162,12 +164,13 @@ class ExoKneeEHAEnv(gym.Env[np.ndarray, np.ndarray]):
 
     ## Rewards
 
-    With ``z = |e| / k_c`` and ``a`` the clipped action:
-    ``r = 1 - w_t min(z, 1) - w_b B(z) / ln(100) - w_u a^2``, where the barrier
-    ``B(z) = -ln(1 - min(z^2, 0.99))`` grows as the error approaches the bound
-    (the paper's BLF ``ln(k_c^2 / (k_c^2 - e^2))``). Defaults ``(w_t, w_b, w_u) =
-    (0.5, 0.5, 0.01)``; so ``r`` lies in ``[-0.01, 1]``, is 1 for perfect tracking,
-    about 0 at the bound, and ending an episode early never pays.
+    With ``z = |e| / k_c``, ``m`` the termination multiple and ``a`` the clipped action:
+    ``r = 1 - w_t min(z, 1) - w_b B(z) / ln(100) - w_v min((z - 1)+ / (m - 1), 1) - w_u a^2``,
+    where the barrier ``B(z) = -ln(1 - min(z^2, 0.99))`` grows as the error approaches
+    the bound (the paper's BLF ``ln(k_c^2 / (k_c^2 - e^2))``) and the violation term keeps
+    a gradient between the bound and termination. Defaults ``(w_t, w_b, w_v, w_u) =
+    (0.25, 0.25, 0.5, 0.01)``: ``r`` is 1 for perfect tracking, 0.5 at the bound, 0 at
+    termination, lies in ``[-0.01, 1]``, and ending an episode early never pays.
 
     ## Starting State
 

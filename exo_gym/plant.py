@@ -71,8 +71,9 @@ N_SIGNALS = 6
     C_P_SCALE,
     C_A_SCALE,
     C_DELTA_MAX,
-) = range(18)
-N_CFG = 18
+    C_W_VIOL,
+) = range(19)
+N_CFG = 19
 
 #: Observation layout (float32), each entry normalised to order 1; see ``observation_to_si``.
 OBS_FIELDS: tuple[str, ...] = (
@@ -313,9 +314,14 @@ def step_row(i, x, k, plant, sig, faults, keys, cfg, bound, action, obs, reward,
     """Advance env ``i`` of a batch by one control period and fill its outputs.
 
     The action is clipped to [-1, 1] (callers reject non-finite actions before).
-    Reward: ``1 - w_track min(z, 1) - w_barrier B(z) / B_cap - w_effort a^2`` with
-    ``z = |e| / k_c`` and the barrier ``B(z) = -ln(1 - min(z^2, 0.99))``, capped at
-    ``B_cap = ln 100``; so the reward lies in [-w_effort, 1]. Terminated when
+    Reward, with ``z = |e| / k_c`` and ``m`` the termination multiple::
+
+        r = 1 - w_track min(z, 1) - w_barrier B(z) / B_cap
+              - w_viol min(max(z - 1, 0) / (m - 1), 1) - w_effort a^2
+
+    where ``B(z) = -ln(1 - min(z^2, 0.99))`` is the barrier, capped at ``B_cap = ln 100``.
+    With the default weights (0.25, 0.25, 0.5, 0.01) r falls from 1 at z = 0 to 0.5 at
+    the bound and to 0 at termination, so it lies in [-w_effort, 1]. Terminated when
     ``z > termination_multiple``, the rod hits an end stop, or the state is non-finite.
     """
     dt = cfg[C_DT]
@@ -336,6 +342,7 @@ def step_row(i, x, k, plant, sig, faults, keys, cfg, bound, action, obs, reward,
         1.0
         - cfg[C_W_TRACK] * min(z, 1.0)
         - cfg[C_W_BARRIER] * (-math.log(1.0 - z2)) / _BARRIER_CAP
+        - cfg[C_W_VIOL] * min(max(z - 1.0, 0.0) / max(cfg[C_TERM_MULT] - 1.0, 1e-9), 1.0)
         - cfg[C_W_EFFORT] * a * a
     )
     terminated[i] = (z > cfg[C_TERM_MULT]) or hit

@@ -126,7 +126,8 @@ def test_plant_params_other_invariants():
         ({"u_max": 0.0}, "u_max"),
         ({"termination_multiple": 0.5}, "termination_multiple"),
         ({"delta_max": -1.0}, "delta_max"),
-        ({"reward_weights": (1.0, -1.0, 0.0)}, "reward_weights"),
+        ({"reward_weights": (1.0, -1.0, 0.0, 0.0)}, "reward_weights"),
+        ({"reward_weights": (1.0, 1.0, 0.0)}, "reward_weights"),
         ({"scenario": "nope"}, "scenario"),
         ({"render_mode": "ascii"}, "render_mode"),
     ],
@@ -258,7 +259,7 @@ def _action(pattern: str, k: int, rng: np.random.Generator, level: float) -> flo
 def _check_rollout(env: ExoKneeEHAEnv, seed: int, pattern: str, level: float, n_steps: int) -> int:
     rng = np.random.default_rng(seed)
     space = env.observation_space
-    w_effort = env.config.reward_weights[2]
+    w_effort = env.config.reward_weights[3]
     obs, _ = env.reset(seed=seed)
     assert space.contains(obs)
     ends = 0
