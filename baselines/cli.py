@@ -1,4 +1,4 @@
-"""The ``exo-gym`` command line: ``paper``, ``evaluate`` and ``--list``.
+"""The ``exo-gym`` command line: ``paper``, ``evaluate``, ``benchmark`` and ``--list``.
 
 ``exo-gym paper [--out DIR]`` runs the paper scenario with every controller, writes the
 figures matching the paper's Figs. 3-8 and ``metrics.json``, and prints the per-window
@@ -72,6 +72,16 @@ def _make_env(scenario: str, max_steps: int | None) -> Any:
 
     kwargs = {} if max_steps is None else {"max_episode_steps": max_steps}
     return gym.make("exo_gym/ExoKneeEHA-v0", scenario=scenario, **kwargs)
+
+
+def _register_pretrained() -> None:
+    """Add the pretrained agents found in ``train/pretrained`` to :data:`POLICIES`."""
+    try:
+        from train.agents import available_pretrained
+    except ImportError:  # pragma: no cover - train ships with the package
+        return
+    for name, factory in available_pretrained().items():
+        POLICIES.setdefault(name, factory)
 
 
 def _policy(name: str, env: Any) -> Any:
@@ -206,6 +216,21 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_benchmark(args: argparse.Namespace) -> int:
+    """The ``benchmark`` command."""
+    from baselines.benchmark import run_benchmark
+
+    seeds = parse_seeds(args.seeds)
+    names = args.controllers or list(POLICIES)
+    for name in names:
+        if name not in POLICIES:
+            raise ValueError(f"unknown controller {name!r}; valid choices are: {', '.join(POLICIES)}")
+    res = run_benchmark(names, seeds, Path(args.out), progress=not args.quiet)
+    print(res["table"])
+    print(f"\nwrote benchmark.md, benchmark.json and figures in {args.out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``exo-gym``."""
     parser = argparse.ArgumentParser(
@@ -230,6 +255,12 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--json", action="store_true", help="print one JSON object (aggregates and a per-seed list)")
     e.add_argument("--quiet", action="store_true", help="no progress bar")
     e.set_defaults(func=cmd_evaluate)
+    b = sub.add_parser("benchmark", help="every controller and pretrained agent on held-out random scenarios")
+    b.add_argument("--seeds", default="1000-1099", help="'A-B' (inclusive; default 1000-1099, never used in training)")
+    b.add_argument("--out", default="out/benchmark", help="output directory (default: out/benchmark)")
+    b.add_argument("--controllers", nargs="+", default=None, help="subset of methods (default: all, see --list)")
+    b.add_argument("--quiet", action="store_true", help="no progress bars")
+    b.set_defaults(func=cmd_benchmark, max_steps=None)
     return parser
 
 
@@ -237,6 +268,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``exo-gym`` console script."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    _register_pretrained()
     if args.list:
         for name in POLICIES:
             print(name)

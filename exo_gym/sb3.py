@@ -180,15 +180,16 @@ class ExoKneeResidualSB3VecEnv(ExoKneeSB3VecEnv):
         self.scale, self.decision_period = check_residual_args(scale, decision_period)
         self.observation_space = extended_observation_space(self.observation_space)
         self.base = None if base_factory is None else base_factory(self)
-        self._a_base = np.zeros(num_envs)
+        # float32 like ResidualAction, so both give the same applied actions bit for bit
+        self._a_base = np.zeros(num_envs, dtype=np.float32)
         self._episode_start = np.ones(num_envs, dtype=bool)
 
     def _base_actions(self, obs: np.ndarray) -> np.ndarray:
         if self.base is None:
-            return np.zeros(self.num_envs)
+            return np.zeros(self.num_envs, dtype=np.float32)
         a, _ = self.base.predict(obs, episode_start=self._episode_start)
         self._episode_start[:] = False
-        return np.asarray(a, dtype=np.float64).reshape(self.num_envs)
+        return np.asarray(a, dtype=np.float32).reshape(self.num_envs)
 
     def reset(self) -> np.ndarray:
         """Reset all sub-envs and the base controller."""
@@ -203,16 +204,16 @@ class ExoKneeResidualSB3VecEnv(ExoKneeSB3VecEnv):
 
         b = self._batch
         n = self.num_envs
-        a_res = self._actions
+        a_res = self._actions.astype(np.float32)
         total = np.zeros(n)
         ticks = np.zeros(n)
         done = np.zeros(n, dtype=bool)
         terminated = np.zeros(n, dtype=bool)
         terminal_obs = np.zeros((n, b.obs.shape[1] + 1), dtype=np.float32)
-        applied = np.zeros(n)
+        applied = np.zeros(n, dtype=np.float32)
         for tick in range(self.decision_period):
             combine(self._a_base, a_res, self.scale, out=applied)
-            b.step(applied)
+            b.step(applied.astype(np.float64))
             if b.info[:, -1].any():
                 b.check_finite()
             live = ~done
@@ -239,4 +240,4 @@ class ExoKneeResidualSB3VecEnv(ExoKneeSB3VecEnv):
         obs = b.obs.copy()
         self._a_base = self._base_actions(obs)
         rewards = (total / ticks).astype(np.float32)
-        return np.concatenate([obs, self._a_base[:, None].astype(np.float32)], axis=1), rewards, done, infos
+        return np.concatenate([obs, self._a_base[:, None]], axis=1), rewards, done, infos

@@ -1,0 +1,168 @@
+"""The native vector env and the SB3 VecEnv adapter against the single env."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import exo_gym
+from exo_gym.sb3 import ExoKneeSB3VecEnv
+from exo_gym.vector import ExoKneeEHAVectorEnv
+
+
+def _single_trajectory(seed, actions, **kwargs):
+    """Run a single env with Gymnasium NEXT_STEP autoreset semantics by hand."""
+    env = gym.make(exo_gym.ENV_ID, **kwargs)
+    obs, info = env.reset(seed=seed)
+    out = {"obs": [obs], "rew": [], "term": [], "trunc": [], "err": [info["error"]]}
+    pending = False
+    for a in actions:
+        if pending:
+            obs, info = env.reset()
+            r, te, tr = 0.0, False, False
+        else:
+            obs, r, te, tr, info = env.step(a)
+        pending = te or tr
+        out["obs"].append(obs)
+        out["rew"].append(r)
+        out["term"].append(te)
+        out["trunc"].append(tr)
+        out["err"].append(info["error"])
+    return {k: np.array(v) for k, v in out.items()}
+
+
+def _vector_trajectory(venv, seed, actions):
+    obs, info = venv.reset(seed=seed)
+    out = {"obs": [obs], "rew": [], "term": [], "trunc": [], "err": [info["error"]]}
+    for a in actions:
+        obs, r, te, tr, info = venv.step(a)
+        out["obs"].append(obs)
+        out["rew"].append(r)
+        out["term"].append(te)
+        out["trunc"].append(tr)
+        out["err"].append(info["error"])
+    return {k: np.array(v) for k, v in out.items()}
+
+
+@pytest.mark.parametrize("n_envs", [3, 300])  # 300 runs the threaded kernel
+def test_sub_env_i_seeded_s_matches_single_env_seeded_s(n_envs):
+    rng = np.random.default_rng(1)
+    steps = 250
+    actions = rng.uniform(-1, 1, (steps, n_envs, 1)).astype(np.float32)
+    venv = gym.make_vec(exo_gym.ENV_ID, num_envs=n_envs, vectorization_mode="vector_entry_point", max_episode_steps=120)
+    assert isinstance(venv, ExoKneeEHAVectorEnv)
+    vec = _vector_trajectory(venv, 40, actions)
+    assert vec["term"].sum() > n_envs // 3, "random actions should end several episodes (autoreset exercised)"
+    for i in sorted({0, 1, n_envs - 1}):
+        single = _single_trajectory(40 + i, actions[:, i], max_episode_steps=120)
+        for key in vec:
+            assert np.array_equal(vec[key][:, i], single[key]), (i, key)
+
+
+def test_autoreset_next_step_semantics():
+    venv = ExoKneeEHAVectorEnv(2, max_episode_steps=5)
+    obs0, _ = venv.reset(seed=7)
+    a = np.zeros((2, 1), np.float32)
+    for _ in range(4):
+        _, _, te, tr, _ = venv.step(a)
+        assert not tr.any()
+    _, _, te, tr, _ = venv.step(a)
+    assert tr.all() and not te.any()
+    obs, rew, te, tr, info = venv.step(a)  # the reset step: action ignored
+    assert np.array_equal(rew, np.zeros(2)) and not te.any() and not tr.any()
+    assert np.array_equal(info["t"], np.zeros(2))
+    env = gym.make(exo_gym.ENV_ID, max_episode_steps=5)
+    env.reset(seed=7)
+    assert np.array_equal(env.reset()[0], obs[0]), "second episode of sub-env 0 = second episode of the single env"
+
+
+def test_seeding_same_and_different():
+    a = ExoKneeEHAVectorEnv(4).reset(seed=[1, 2, 3, 4])[0]
+    b = ExoKneeEHAVectorEnv(4).reset(seed=[1, 2, 3, 4])[0]
+    c = ExoKneeEHAVectorEnv(4).reset(seed=[5, 6, 7, 8])[0]
+    assert np.array_equal(a, b)
+    assert not np.array_equal(a, c)
+    assert not np.array_equal(a[0], a[1])
+
+
+def test_vector_info_layout_and_spaces():
+    venv = ExoKneeEHAVectorEnv(3)
+    obs, info = venv.reset(seed=0)
+    assert venv.observation_space.shape == (3, 8) and venv.action_space.shape == (3, 1)
+    assert venv.observation_space.contains(obs)
+    _, _, _, _, info = venv.step(np.zeros((3, 1), np.float32))
+    for key in ("t", "y_p", "y_p_ref", "error", "theta", "theta_ref", "u_cmd", "u", "fault_h", "fault_delta", "k_c"):
+        assert info[key].shape == (3,)
+        assert info["_" + key].dtype == bool and info["_" + key].all()
+    assert info["constraint_violated"].dtype == bool
+
+
+@pytest.mark.parametrize(
+    "bad", [np.full((2, 1), np.nan), np.array([[0.0], [np.inf]]), np.zeros((3, 1)), np.zeros((2, 2)), np.zeros(())]
+)
+def test_vector_rejects_bad_actions(bad):
+    venv = ExoKneeEHAVectorEnv(2)
+    venv.reset(seed=0)
+    with pytest.raises(ValueError, match="action"):
+        venv.step(bad)
+
+
+def test_vector_rejects_bad_arguments():
+    with pytest.raises(ValueError, match="num_envs"):
+        ExoKneeEHAVectorEnv(0)
+    with pytest.raises(ValueError, match="max_episode_steps"):
+        ExoKneeEHAVectorEnv(2, max_episode_steps=0)
+    with pytest.raises(ValueError, match="scenario"):
+        ExoKneeEHAVectorEnv(2, scenario="nope")
+    with pytest.raises(ValueError, match="reset_mask"):
+        ExoKneeEHAVectorEnv(2).reset(options={"reset_mask": np.ones(3, bool)})
+
+
+def test_sb3_vecenv_matches_single_env_with_same_step_reset():
+    venv = ExoKneeSB3VecEnv(3, max_episode_steps=100)
+    venv.seed(20)
+    obs = venv.reset()
+    env = gym.make(exo_gym.ENV_ID, max_episode_steps=100)
+    sobs, _ = env.reset(seed=21)
+    assert np.array_equal(obs[1], sobs)
+    rng = np.random.default_rng(3)
+    n_done = 0
+    for _ in range(300):
+        a = rng.uniform(-1, 1, (3, 1)).astype(np.float32)
+        obs, rew, done, infos = venv.step(a)
+        sobs, sr, te, tr, _ = env.step(a[1])
+        assert np.float32(sr) == rew[1]
+        assert done[1] == (te or tr)
+        if te or tr:
+            n_done += 1
+            assert np.array_equal(infos[1]["terminal_observation"], sobs)
+            assert infos[1]["TimeLimit.truncated"] == (tr and not te)
+            sobs, _ = env.reset()
+        assert np.array_equal(obs[1], sobs)
+    assert n_done >= 2
+
+
+def test_sb3_trains_on_the_native_batch(tmp_path):
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    model = PPO("MlpPolicy", VecMonitor(ExoKneeSB3VecEnv(4)), n_steps=32, batch_size=64, n_epochs=1, seed=0)
+    model.learn(256)
+    assert model.num_timesteps >= 256
+
+
+def test_batched_controller_drives_vector_env():
+    from baselines import make_controller
+
+    venv = ExoKneeEHAVectorEnv(8, scenario="paper", max_episode_steps=2000)
+    ctrl = make_controller("blf-ftc", venv)
+    obs, _ = venv.reset(seed=0)
+    worst = 0.0
+    for _ in range(2000):
+        a, _ = ctrl.predict(obs)
+        assert a.shape == (8, 1)
+        obs, _, te, tr, info = venv.step(a)
+        worst = max(worst, float(np.abs(info["error"]).max()))
+        assert not te.any()
+    assert worst < venv.k_c

@@ -1,0 +1,25 @@
+# TD3 hyperparameters (rl-baselines3-zoo layout).
+default: &td3_default
+  policy: MlpPolicy
+  learning_rate: 3.0e-4
+  buffer_size: 300000
+  batch_size: 256
+  gamma: 0.98
+  tau: 0.01
+  train_freq: 1
+  gradient_steps: 1
+  learning_starts: 1000
+  action_noise_std: 0.05
+  policy_kwargs: "dict(net_arch=[64, 64])"
+  residual:
+    scale: 0.1
+    decision_period: 10
+    zero_init_actor: true
+    critic_warmup_steps: 5000
+    critic_warmup_updates: 2000
+  env:
+    scenario: random
+    max_episode_steps: 4000
+
+exo_gym/ExoKneeEHA-v0:
+  <<: *td3_default
