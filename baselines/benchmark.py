@@ -24,7 +24,9 @@ METRICS: tuple[str, ...] = ("rmse_m", "max_abs_error_m", "violation_fraction", "
 def summarise(result: dict[str, Any]) -> dict[str, Any]:
     """Aggregate (all steps) and mean/std across seeds of one policy's evaluation."""
     per = result["per_seed"]
-    out: dict[str, Any] = {k: result[k] for k in ("rmse_m", "max_abs_error_m", "violation_fraction", "terminated_fraction", "u_rms")}
+    out: dict[str, Any] = {
+        k: result[k] for k in ("rmse_m", "max_abs_error_m", "violation_fraction", "terminated_fraction", "u_rms")
+    }
     for key in METRICS:
         vals = np.array([float(p[key]) for p in per])
         out[f"{key}_mean"] = float(vals.mean())
@@ -135,7 +137,9 @@ def run_benchmark(names: list[str], seeds: list[int], out: Path, progress: bool 
         "per_seed": {n: r["per_seed"] for n, r in results.items()},
         "budgets": {n: _budget(n) for n in names},
     }
-    (out / "benchmark.json").write_text(json.dumps(payload, indent=2, default=lambda o: None if isinstance(o, float) and math.isnan(o) else o))
+    (out / "benchmark.json").write_text(
+        json.dumps(payload, indent=2, default=lambda o: None if isinstance(o, float) and math.isnan(o) else o)
+    )
     table = format_benchmark_table(summary, seeds)
     (out / "benchmark.md").write_text(table + "\n")
     _figures(summary, overlay, out)

@@ -146,7 +146,11 @@ def main() -> None:
         show(f"SyncVectorEnv over the single env, N = {n}", sync[n])
     show("  ratio native / SyncVectorEnv at N = 1024 (target >= 20)", native[1024] / sync[1024])
     show("bare kernel (Batch.step), N = 1024: the ceiling", kernel_rate(1024, sec))
-    show("closed loop: native vector env + batched blf-ftc, N = 1024", closed_loop_rate(1024, sec), "(target >= 1,000,000)")
+    show(
+        "closed loop: native vector env + batched blf-ftc, N = 1024",
+        closed_loop_rate(1024, sec),
+        "(target >= 1,000,000)",
+    )
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(rows, fh, indent=2)

@@ -14,14 +14,13 @@ reproduces a single env seeded ``s`` exactly, autoresets included.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numba as nb
 import numpy as np
 
 from exo_gym.disturbances import DISTURBANCE_NAMES, paper_disturbances
-from exo_gym.faults import N_WINDOWS, fault_values, paper_faults
+from exo_gym.faults import fault_values, paper_faults
 from exo_gym.geometry import rod_from_angle
 from exo_gym.params import GeometryParams, PlantParams
 from exo_gym.plant import (
@@ -30,8 +29,6 @@ from exo_gym.plant import (
     N_INFO,
     N_SIGNALS,
     OBS_FIELDS,
-    P_YMAX,
-    P_YMIN,
     mix64,
     observe_row,
     step_row,
@@ -132,7 +129,9 @@ def _init_row(i, x, k, plant, sig, faults, cfg, bound, obs, info):  # pragma: no
 
 
 @nb.njit(cache=True)
-def reset_rows(mask, x, k, plant, sig, faults, keys, base_keys, episodes, kind, rc, tp, ts, tf, cfg, bound, obs, info):  # pragma: no cover
+def reset_rows(
+    mask, x, k, plant, sig, faults, keys, base_keys, episodes, kind, rc, tp, ts, tf, cfg, bound, obs, info
+):  # pragma: no cover
     """Draw and initialise every env with ``mask[i]``."""
     for i in range(x.shape[0]):
         if mask[i]:
@@ -158,7 +157,7 @@ def observe_rows(mask, x, k, faults, sig, cfg, bound, obs, info):  # pragma: no 
 
 
 def _compile(fn, parallel: bool):
-    """njit ``fn`` serial or threaded; distinct names keep numba's on-disk caches apart."""
+    """Njit ``fn`` serial or threaded; distinct names keep numba's on-disk caches apart."""
     fn.__qualname__ = fn.__name__ = f"{fn.__name__}_{'parallel' if parallel else 'serial'}"
     return nb.njit(cache=True, parallel=parallel)(fn)
 
@@ -203,6 +202,27 @@ def seed_to_base_key(rng: np.random.Generator) -> np.uint64:
     return np.uint64(rng.integers(0, 2**63, dtype=np.int64))
 
 
+class ConfigView:
+    """Read-only views of an env's :class:`EnvConfig` (shared by the single, vector and SB3 envs)."""
+
+    config: EnvConfig
+
+    @property
+    def nominal_params(self) -> PlantParams:
+        """The nominal plant (Table 1 with corrections): what a model-based controller knows."""
+        return self.config.plant
+
+    @property
+    def dt(self) -> float:
+        """Control period [s]."""
+        return self.config.control_period_s
+
+    @property
+    def k_c(self) -> float:
+        """Tracking-error bound k_c [m]."""
+        return self.config.k_c_m
+
+
 class Batch:
     """Per-env arrays for ``n`` envs and the compiled calls over them."""
 
@@ -227,6 +247,14 @@ class Batch:
         self.terminated = np.zeros(n, dtype=bool)
         self.info = np.zeros((n, N_INFO))
         self._parallel = n >= PARALLEL_THRESHOLD
+
+    def begin_episode(self, i: int, rng: np.random.Generator | None) -> None:
+        """Prepare env ``i``'s next episode key: a new base key from ``rng``, else the next episode."""
+        if rng is not None:
+            self.base_keys[i] = seed_to_base_key(rng)
+            self.episodes[i] = 0
+        else:
+            self.episodes[i] += 1
 
     def reset(self, mask: np.ndarray) -> None:
         """Draw a new episode for each masked env (its key from base key and counter)."""
@@ -271,5 +299,3 @@ def stroke_for_range_of_motion(theta_min_deg: float, theta_max_deg: float, geom:
     """End stops [m] that allow exactly the given knee range of motion."""
     y = rod_from_angle(np.radians([theta_min_deg, theta_max_deg]), geom)
     return float(y[0]), float(y[1])
-
-

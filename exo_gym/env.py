@@ -10,7 +10,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from exo_gym.batch import Batch, EnvConfig, seed_to_base_key
+from exo_gym.batch import Batch, ConfigView, EnvConfig
 from exo_gym.disturbances import DISTURBANCE_NAMES
 from exo_gym.faults import FaultSchedule
 from exo_gym.params import GeometryParams, PlantParams
@@ -63,7 +63,9 @@ def make_config(
             raise TypeError(f"{name} must be a {cls.__name__}, got {type(value).__name__}")
     control_period_s = _positive("control_period_s", control_period_s)
     if control_period_s > 0.01:
-        raise ValueError(f"control_period_s must be at most 0.01 s (the hydraulics ring at ~93 Hz), got {control_period_s}")
+        raise ValueError(
+            f"control_period_s must be at most 0.01 s (the hydraulics ring at ~93 Hz), got {control_period_s}"
+        )
     if isinstance(n_substeps, bool) or not isinstance(n_substeps, (int, np.integer)) or not 1 <= n_substeps <= 1000:
         raise ValueError(f"n_substeps must be an integer in 1..1000, got {n_substeps!r}")
     k_c_m = _positive("k_c_m", k_c_m)
@@ -120,7 +122,7 @@ def observation_to_si(obs: np.ndarray, config: EnvConfig) -> dict[str, np.ndarra
     return {name: si[..., j] for j, name in enumerate(OBS_FIELDS)}
 
 
-class ExoKneeEHAEnv(gym.Env[np.ndarray, np.ndarray]):
+class ExoKneeEHAEnv(ConfigView, gym.Env[np.ndarray, np.ndarray]):
     r"""## Description
 
     The knee joint of a rehabilitation exoskeleton driven by an electro-hydraulic
@@ -224,31 +226,12 @@ class ExoKneeEHAEnv(gym.Env[np.ndarray, np.ndarray]):
         self._seeded = False
         self._renderer = None
 
-    @property
-    def nominal_params(self) -> PlantParams:
-        """The nominal plant (Table 1 with corrections): what a model-based controller knows."""
-        return self.config.plant
-
-    @property
-    def dt(self) -> float:
-        """Control period [s]."""
-        return self.config.control_period_s
-
-    @property
-    def k_c(self) -> float:
-        """Tracking-error bound k_c [m]."""
-        return self.config.k_c_m
-
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
         """Start an episode; see the class docstring for ``options``."""
         super().reset(seed=seed)
         b = self._batch
-        if seed is not None or not self._seeded:
-            b.base_keys[0] = seed_to_base_key(self.np_random)
-            b.episodes[0] = 0
-            self._seeded = True
-        else:
-            b.episodes[0] += 1
+        b.begin_episode(0, self.np_random if seed is not None or not self._seeded else None)
+        self._seeded = True
         b.reset(self._mask)
         if options:
             apply_reset_options(b, 0, options)
@@ -265,7 +248,7 @@ class ExoKneeEHAEnv(gym.Env[np.ndarray, np.ndarray]):
 
     def _info(self) -> dict[str, Any]:
         row = self._batch.info[0, _INFO_IDX].tolist()
-        info = dict(zip(_INFO_KEYS, row))
+        info = dict(zip(_INFO_KEYS, row, strict=True))
         for key in _INFO_BOOL:
             info[key] = bool(info[key])
         info["k_c"] = self.config.k_c_m
@@ -285,7 +268,9 @@ class ExoKneeEHAEnv(gym.Env[np.ndarray, np.ndarray]):
         if self._renderer is None:
             self._renderer = LinkageRenderer(self.config, human=self.render_mode == "human")
         info = self._info()
-        return self._renderer.draw(info["theta"], info["theta_ref"], info["error"], info["t"], info["fault_h"], info["fault_delta"])
+        return self._renderer.draw(
+            info["theta"], info["theta_ref"], info["error"], info["t"], info["fault_h"], info["fault_delta"]
+        )
 
     def close(self) -> None:
         """Close the render window, if any."""
@@ -376,4 +361,3 @@ def _check_reference(ref: Signal, config: EnvConfig) -> None:
             "options['reference'] must stay inside the stroke "
             f"({np.degrees(theta.min()):.1f} to {np.degrees(theta.max()):.1f} deg requested)"
         )
-

@@ -42,7 +42,7 @@ def rod_kinematics(theta, dtheta, ddtheta, l5, l6, l7, offset):  # pragma: no co
 
 @nb.njit(cache=True, inline="always")
 def angle_of_rod(y, l5, l6, l7, offset):  # pragma: no cover - compiled
-    """theta [rad] of rod displacement y [m] (Eqs. 10-11); argument clipped to [-1, 1]."""
+    """Theta [rad] of rod displacement y [m] (Eqs. 10-11); argument clipped to [-1, 1]."""
     c = (l6 * l6 + l5 * l5 - (y + l7) * (y + l7)) / (2.0 * l6 * l5)
     return math.acos(min(1.0, max(-1.0, c))) + offset
 
@@ -121,7 +121,9 @@ def rod_from_angle_derivatives(
         raise ValueError(
             f"theta_rad must lie in [{lo:.4f}, {hi:.4f}] rad ({math.degrees(lo):.2f} to {math.degrees(hi):.2f} deg)"
         )
-    y, dy, ddy = _rod_kinematics_array(np.ascontiguousarray(th), np.ascontiguousarray(dth), np.ascontiguousarray(ddth), *_geom_args(geom))
+    y, dy, ddy = _rod_kinematics_array(
+        np.ascontiguousarray(th), np.ascontiguousarray(dth), np.ascontiguousarray(ddth), *_geom_args(geom)
+    )
     shape = np.broadcast_shapes(np.shape(theta_rad), np.shape(dtheta_rad_s), np.shape(ddtheta_rad_s2))
     return y.reshape(shape), dy.reshape(shape), ddy.reshape(shape)
 

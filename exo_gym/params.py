@@ -161,7 +161,7 @@ class PlantParams:
 
     @property
     def area_ratio(self) -> float:
-        """rho = S1 / S2 (paper Eq. 3)."""
+        """Rho = S1 / S2 (paper Eq. 3)."""
         return self.area_bore_m2 / self.area_rod_m2
 
     def initial_pressures_pa(self) -> tuple[float, float]:

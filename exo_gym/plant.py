@@ -162,7 +162,12 @@ STEP_STREAM = 1 << 20
 def loads_at(sig, t, r_li, r_le1, r_le2):  # pragma: no cover - compiled
     """(fe + fh [N], Qli, dle1, dle2 [m^3/s]) at time t with held leakage draws."""
     f_ext = signal_value(sig[S_FE], t, 0.0) + signal_value(sig[S_FH], t, 0.0)
-    return f_ext, signal_value(sig[S_QLI], t, r_li), signal_value(sig[S_LE1], t, r_le1), signal_value(sig[S_LE2], t, r_le2)
+    return (
+        f_ext,
+        signal_value(sig[S_QLI], t, r_li),
+        signal_value(sig[S_LE1], t, r_le1),
+        signal_value(sig[S_LE2], t, r_le2),
+    )
 
 
 @nb.njit(cache=True, inline="always")
@@ -225,7 +230,9 @@ def integrate_period(x, t0, dt, nsub, u, plant, sig, r0, r1, r2):  # pragma: no 
         k3y, k3v, k3a, k3b = rhs_loaded(
             y + 0.5 * hs * k2y, v + 0.5 * hs * k2v, p1 + 0.5 * hs * k2a, p2 + 0.5 * hs * k2b, u, plant, fm, ma, mb, mc
         )
-        k4y, k4v, k4a, k4b = rhs_loaded(y + hs * k3y, v + hs * k3v, p1 + hs * k3a, p2 + hs * k3b, u, plant, fz, za, zb, zc)
+        k4y, k4v, k4a, k4b = rhs_loaded(
+            y + hs * k3y, v + hs * k3v, p1 + hs * k3a, p2 + hs * k3b, u, plant, fz, za, zb, zc
+        )
         c = hs / 6.0
         y += c * (k1y + 2.0 * k2y + 2.0 * k3y + k4y)
         v += c * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)

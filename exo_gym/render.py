@@ -36,7 +36,9 @@ class LinkageRenderer:
         self.ax_leg = self.fig.add_axes((0.05, 0.1, 0.6, 0.8))
         self.ax_err = self.fig.add_axes((0.78, 0.1, 0.12, 0.8))
 
-    def draw(self, theta: float, theta_ref: float, error_m: float, t: float, h: float, delta: float) -> np.ndarray | None:
+    def draw(
+        self, theta: float, theta_ref: float, error_m: float, t: float, h: float, delta: float
+    ) -> np.ndarray | None:
         """Render one frame; returns an (H, W, 3) uint8 array (``None`` in human mode)."""
         ax = self.ax_leg
         ax.clear()
@@ -54,7 +56,9 @@ class LinkageRenderer:
         ax.set_xticks([])
         ax.set_yticks([])
         ax.legend(loc="upper right", fontsize=8)
-        ax.set_title(f"t = {t:.3f} s   theta = {math.degrees(theta):.1f} deg   h = {h:.2f}   delta = {delta:.1f}", fontsize=8)
+        ax.set_title(
+            f"t = {t:.3f} s   theta = {math.degrees(theta):.1f} deg   h = {h:.2f}   delta = {delta:.1f}", fontsize=8
+        )
         ae = self.ax_err
         ae.clear()
         kc_mm = self.config.k_c_m * 1e3

@@ -23,7 +23,7 @@ import numpy as np
 from gymnasium.utils import seeding
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 
-from exo_gym.batch import Batch, seed_to_base_key
+from exo_gym.batch import Batch, ConfigView
 from exo_gym.env import apply_reset_options, make_config, validate_actions
 from exo_gym.plant import INFO_FIELDS
 from exo_gym.vector import ExoKneeEHAVectorEnv
@@ -33,7 +33,7 @@ __all__ = ["ExoKneeSB3VecEnv"]
 _INFO_KEYS = tuple(f for f in INFO_FIELDS if f != "nonfinite")
 
 
-class ExoKneeSB3VecEnv(VecEnv):
+class ExoKneeSB3VecEnv(ConfigView, VecEnv):
     """SB3 ``VecEnv`` of ``num_envs`` knee joints (same-step autoreset).
 
     Args:
@@ -65,30 +65,12 @@ class ExoKneeSB3VecEnv(VecEnv):
         self._actions = np.zeros(num_envs)
         self._started = False
 
-    @property
-    def nominal_params(self):  # noqa: D102 - mirrors the single env
-        return self.config.plant
-
-    @property
-    def dt(self) -> float:
-        """Control period [s]."""
-        return self.config.control_period_s
-
-    @property
-    def k_c(self) -> float:
-        """Tracking-error bound k_c [m]."""
-        return self.config.k_c_m
-
     def reset(self) -> np.ndarray:
         """Reset every sub-env; seeds (:meth:`seed`) and options (:meth:`set_options`) apply once."""
         b = self._batch
         for i, s in enumerate(self._seeds):
-            if s is not None or not self._started:
-                rng = seeding.np_random(s)[0] if s is not None else self._rng
-                b.base_keys[i] = seed_to_base_key(rng)
-                b.episodes[i] = 0
-            else:
-                b.episodes[i] += 1
+            fresh = s is not None or not self._started
+            b.begin_episode(i, (seeding.np_random(s)[0] if s is not None else self._rng) if fresh else None)
         self._started = True
         b.reset(np.ones(self.num_envs, dtype=bool))
         for i, opts in enumerate(self._options):

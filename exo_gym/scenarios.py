@@ -56,7 +56,6 @@ from exo_gym.plant import (
     S_REF,
     reference_at,
     uniform,
-    write_observation,
 )
 from exo_gym.signals import N_SINES, SIGNAL_WIDTH, signal_value
 

@@ -70,7 +70,9 @@ class Signal:
     def __post_init__(self) -> None:
         if len(self.sines) > N_SINES:
             raise ValueError(f"Signal.sines holds at most {N_SINES} terms, got {len(self.sines)}")
-        vals = [self.offset, self.rand_amplitude] + [v for s in self.sines for v in (s.amplitude, s.omega_rad_s, s.phase_rad)]
+        vals = [self.offset, self.rand_amplitude] + [
+            v for s in self.sines for v in (s.amplitude, s.omega_rad_s, s.phase_rad)
+        ]
         if not all(math.isfinite(v) for v in vals):
             raise ValueError("Signal: offset, rand_amplitude and every Sine field must be finite")
 

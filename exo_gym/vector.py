@@ -23,7 +23,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from exo_gym.batch import Batch, seed_to_base_key
+from exo_gym.batch import Batch, ConfigView
 from exo_gym.env import apply_reset_options, make_config, validate_actions
 from exo_gym.plant import INFO_FIELDS
 
@@ -45,7 +45,7 @@ def seeds_for(seed: int | list[int | None] | None, n: int) -> list[int | None]:
     return seeds
 
 
-class ExoKneeEHAVectorEnv(VectorEnv):
+class ExoKneeEHAVectorEnv(ConfigView, VectorEnv):
     """``num_envs`` copies of :class:`exo_gym.env.ExoKneeEHAEnv` in one batch.
 
     Args:
@@ -64,7 +64,9 @@ class ExoKneeEHAVectorEnv(VectorEnv):
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
         if max_episode_steps is not None and (
-            isinstance(max_episode_steps, bool) or not isinstance(max_episode_steps, (int, np.integer)) or max_episode_steps < 1
+            isinstance(max_episode_steps, bool)
+            or not isinstance(max_episode_steps, (int, np.integer))
+            or max_episode_steps < 1
         ):
             raise ValueError(f"max_episode_steps must be a positive integer or None, got {max_episode_steps!r}")
         kwargs.pop("render_mode", None)
@@ -82,20 +84,6 @@ class ExoKneeEHAVectorEnv(VectorEnv):
         self._mask_all = np.ones(self.num_envs, dtype=bool)
         self._ever_reset = False
 
-    @property
-    def nominal_params(self):  # noqa: D102 - mirrors the single env
-        return self.config.plant
-
-    @property
-    def dt(self) -> float:
-        """Control period [s]."""
-        return self.config.control_period_s
-
-    @property
-    def k_c(self) -> float:
-        """Tracking-error bound k_c [m]."""
-        return self.config.k_c_m
-
     def reset(
         self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
@@ -110,12 +98,8 @@ class ExoKneeEHAVectorEnv(VectorEnv):
         for i, s in enumerate(seeds_for(seed, self.num_envs)):
             if not mask[i]:
                 continue
-            if s is not None or not self._ever_reset:
-                rng = seeding.np_random(s)[0] if s is not None else self.np_random
-                b.base_keys[i] = seed_to_base_key(rng)
-                b.episodes[i] = 0
-            else:
-                b.episodes[i] += 1
+            fresh = s is not None or not self._ever_reset
+            b.begin_episode(i, (seeding.np_random(s)[0] if s is not None else self.np_random) if fresh else None)
         self._ever_reset = True
         b.reset(mask)
         if options:

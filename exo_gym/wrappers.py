@@ -30,7 +30,9 @@ __all__ = ["BaseController", "ResidualAction", "combine"]
 class BaseController(Protocol):
     """What the wrapper needs of a base controller (the ``baselines`` controllers)."""
 
-    def predict(self, observation: np.ndarray, state: Any = None, episode_start: Any = None, deterministic: bool = True):
+    def predict(
+        self, observation: np.ndarray, state: Any = None, episode_start: Any = None, deterministic: bool = True
+    ):
         """Return ``(action, state)``."""
 
     def reset(self, n_envs: int | None = None) -> None:

@@ -89,7 +89,6 @@ def zero_init_actor(model: Any, initial_log_std: float | None = None) -> None:
     action head (its log-std comes from ``policy_kwargs.log_std_init``).
     """
     import torch as th
-
     from stable_baselines3 import PPO, SAC, TD3
 
     with th.no_grad():
@@ -135,7 +134,11 @@ def critic_warmup(model: Any, steps: int, updates: int) -> dict[str, float]:
         rewards.append(float(np.mean(reward)))
         obs = new_obs
     model._last_obs = obs
-    saved = {name: copy.deepcopy(getattr(model, name).state_dict()) for name in ("actor", "actor_target") if hasattr(model, name)}
+    saved = {
+        name: copy.deepcopy(getattr(model, name).state_dict())
+        for name in ("actor", "actor_target")
+        if hasattr(model, name)
+    }
     saved_opt = copy.deepcopy(model.actor.optimizer.state_dict())
     ent = None
     if getattr(model, "log_ent_coef", None) is not None:
@@ -184,7 +187,9 @@ class ResidualPolicy:
         self._res = np.zeros(n)
         self._start = np.ones(n, dtype=bool)
 
-    def predict(self, observation: np.ndarray, state: Any = None, episode_start: Any = None, deterministic: bool = True):
+    def predict(
+        self, observation: np.ndarray, state: Any = None, episode_start: Any = None, deterministic: bool = True
+    ):
         """Base action plus the held residual, clipped; shape (1,) or (N, 1)."""
         obs = np.asarray(observation, dtype=np.float32)
         single = obs.ndim == 1
@@ -247,7 +252,9 @@ def load_pretrained(name: str, env: Any) -> ResidualPolicy:
 
 def available_pretrained() -> dict[str, Callable[[Any], Any]]:
     """Factories of the pretrained agents that are present on disk."""
-    return {n: (lambda env, n=n: load_pretrained(n, env)) for n in PRETRAINED if (PRETRAINED_DIR / n / "model.zip").exists()}
+    return {
+        n: (lambda env, n=n: load_pretrained(n, env)) for n in PRETRAINED if (PRETRAINED_DIR / n / "model.zip").exists()
+    }
 
 
 def read_record(name: str) -> dict[str, Any]:

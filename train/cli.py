@@ -26,7 +26,17 @@ from typing import Any
 import yaml
 
 import exo_gym
-from train.agents import ALGOS, BASES, EVAL_SEEDS, FixedSeeds, critic_warmup, make_base, make_residual_env, training_seed, zero_init_actor
+from train.agents import (
+    ALGOS,
+    BASES,
+    EVAL_SEEDS,
+    FixedSeeds,
+    critic_warmup,
+    make_base,
+    make_residual_env,
+    training_seed,
+    zero_init_actor,
+)
 
 __all__ = ["Args", "main", "run"]
 
@@ -168,9 +178,20 @@ def build_envs(cfg: dict[str, Any], n_envs: int, seed: int):
         )
     venv.seed(training_seed(seed))
     eval_kw = {**env_kw, "max_episode_steps": 20000}
-    eval_env = DummyVecEnv(
-        [lambda: Monitor(FixedSeeds(make_residual_env(base, res["scale"], res["decision_period"], eval_kw), EVAL_SEEDS))]
-    )
+    if n_envs == 1:
+        eval_env = DummyVecEnv(
+            [
+                lambda: Monitor(
+                    FixedSeeds(make_residual_env(base, res["scale"], res["decision_period"], eval_kw), EVAL_SEEDS)
+                )
+            ]
+        )
+    else:  # the same wrapper type as the training env, as EvalCallback expects
+        eval_env = VecMonitor(
+            DummyVecEnv(
+                [lambda: FixedSeeds(make_residual_env(base, res["scale"], res["decision_period"], eval_kw), EVAL_SEEDS)]
+            )
+        )
     return venv, eval_env
 
 
@@ -200,14 +221,20 @@ def run(args: Args) -> Path:
         run_dir = root / name
         run_dir.mkdir(parents=True, exist_ok=False)
         (run_dir / "config.yml").write_text(yaml.safe_dump(cfg, sort_keys=False))
-        (run_dir / "args.yml").write_text(yaml.safe_dump({**asdict(args), "params": list(args.params)}, sort_keys=False))
+        (run_dir / "args.yml").write_text(
+            yaml.safe_dump({**asdict(args), "params": list(args.params)}, sort_keys=False)
+        )
     with open(run_dir / "command.txt", "a") as fh:
         fh.write(" ".join(shlex.quote(a) for a in [sys.executable, "-m", "train", *sys.argv[1:]]) + "\n")
 
     n_envs = int(cfg["n_envs"])
     venv, eval_env = build_envs(cfg, n_envs, args.seed)
     res = cfg["residual"]
-    kwargs = {k: v for k, v in cfg.items() if k not in {"algo", "base", "env_id", "residual", "env", "n_envs", "policy", "action_noise_std"}}
+    kwargs = {
+        k: v
+        for k, v in cfg.items()
+        if k not in {"algo", "base", "env_id", "residual", "env", "n_envs", "policy", "action_noise_std"}
+    }
     kwargs["policy_kwargs"] = _policy_kwargs(kwargs.get("policy_kwargs"))
     if cfg.get("action_noise_std"):
         kwargs["action_noise"] = NormalActionNoise(mean=[0.0], sigma=[float(cfg["action_noise_std"])])
@@ -255,7 +282,9 @@ def run(args: Args) -> Path:
     interrupted = False
     try:
         if remaining > 0:
-            model.learn(remaining, callback=callbacks, progress_bar=args.progress_bar, reset_num_timesteps=not args.resume)
+            model.learn(
+                remaining, callback=callbacks, progress_bar=args.progress_bar, reset_num_timesteps=not args.resume
+            )
     except KeyboardInterrupt:
         interrupted = True
         print("interrupted: saving the model", flush=True)

@@ -6,7 +6,9 @@ from baselines.cli import main
 
 
 def test_benchmark_writes_table_json_and_figures(tmp_path, capsys):
-    rc = main(["benchmark", "--seeds", "1000-1001", "--controllers", "pid", "blf-ftc", "--out", str(tmp_path), "--quiet"])
+    rc = main(
+        ["benchmark", "--seeds", "1000-1001", "--controllers", "pid", "blf-ftc", "--out", str(tmp_path), "--quiet"]
+    )
     assert rc == 0
     data = json.loads((tmp_path / "benchmark.json").read_text())
     assert set(data["summary"]) == {"pid", "blf-ftc"}

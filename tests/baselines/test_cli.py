@@ -47,8 +47,24 @@ def test_evaluate_bad_scenario(capsys):
 
 
 def test_evaluate_json(capsys):
-    assert main(["evaluate", "--controller", "blf-ftc", "--scenario", "random", "--seeds", "0-1",
-                 "--max-steps", "300", "--json", "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "evaluate",
+                "--controller",
+                "blf-ftc",
+                "--scenario",
+                "random",
+                "--seeds",
+                "0-1",
+                "--max-steps",
+                "300",
+                "--json",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     res = json.loads(capsys.readouterr().out)
     for key in ("rmse_m", "max_abs_error_m", "violation_fraction", "terminated_fraction", "u_rms"):
         assert key in res
@@ -73,6 +89,12 @@ def test_paper_writes_figures_and_metrics(tmp_path, capsys):
     w = metrics["controllers"]["blf-ftc"]["windows"]["[0,2)"]
     assert w["n_steps"] == 400 and w["violations"] == 0 and w["max_abs_error_m"] < 5e-4
     assert metrics["controllers"]["blf-ftc-paper"]["terminated"] is True
-    for name in ("fig3_geometry.png", "fig4_tracking.png", "fig5_error.png", "fig6_input.png",
-                 "fig7_tracking_noftc.png", "fig8_error_noftc.png"):
+    for name in (
+        "fig3_geometry.png",
+        "fig4_tracking.png",
+        "fig5_error.png",
+        "fig6_input.png",
+        "fig7_tracking_noftc.png",
+        "fig8_error_noftc.png",
+    ):
         assert (out / name).stat().st_size > 1000, name

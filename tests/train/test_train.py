@@ -25,10 +25,33 @@ def _run_dir(tmp_path, algo):
 @pytest.mark.parametrize("algo", ["ppo", "sac", "td3"])
 def test_short_training_run_writes_a_complete_run_folder(tmp_path, algo):
     extra = ["-p", "env.max_episode_steps=400", "n_steps=64", "batch_size=64"] if algo == "ppo" else FAST
-    rc = main(["--algo", algo, "--base", "blf-ftc", "--timesteps", "200", "--seed", "0", "--log-dir", str(tmp_path), *SHORT, *extra])
+    rc = main(
+        [
+            "--algo",
+            algo,
+            "--base",
+            "blf-ftc",
+            "--timesteps",
+            "200",
+            "--seed",
+            "0",
+            "--log-dir",
+            str(tmp_path),
+            *SHORT,
+            *extra,
+        ]
+    )
     assert rc == 0
     run = _run_dir(tmp_path, algo)
-    for name in ("config.yml", "args.yml", "command.txt", "model.zip", "record.json", "progress.csv", "eval/evaluations.npz"):
+    for name in (
+        "config.yml",
+        "args.yml",
+        "command.txt",
+        "model.zip",
+        "record.json",
+        "progress.csv",
+        "eval/evaluations.npz",
+    ):
         assert (run / name).exists(), name
     assert list(run.glob("events.out.tfevents.*")), "TensorBoard log"
     assert list((run / "checkpoints").glob("rl_model_*_steps.zip"))
@@ -55,7 +78,20 @@ def test_resume_continues_from_the_last_checkpoint(tmp_path):
 def test_same_seed_same_training(tmp_path):
     actions = []
     for k in range(2):
-        argv = ["--algo", "sac", "--base", "blf-ftc", "--timesteps", "150", "--seed", "3", "--log-dir", str(tmp_path / str(k)), *SHORT, *FAST]
+        argv = [
+            "--algo",
+            "sac",
+            "--base",
+            "blf-ftc",
+            "--timesteps",
+            "150",
+            "--seed",
+            "3",
+            "--log-dir",
+            str(tmp_path / str(k)),
+            *SHORT,
+            *FAST,
+        ]
         assert main(argv) == 0
         from stable_baselines3 import SAC
 
@@ -85,8 +121,8 @@ def test_zero_init_actor_gives_zero_residual_and_warmup_trains_only_the_critic()
     critic_warmup(model, steps=64, updates=20)
     assert model.replay_buffer.size() >= 64
     assert np.allclose(model.replay_buffer.actions[: model.replay_buffer.size()], 0.0)
-    assert all(th.equal(a, b) for a, b in zip(actor_before, model.actor.parameters()))
-    assert not all(th.equal(a, b) for a, b in zip(critic_before, model.critic.parameters()))
+    assert all(th.equal(a, b) for a, b in zip(actor_before, model.actor.parameters(), strict=True))
+    assert not all(th.equal(a, b) for a, b in zip(critic_before, model.critic.parameters(), strict=True))
 
 
 def test_hyperparameter_files_and_overrides():
