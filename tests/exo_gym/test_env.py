@@ -303,3 +303,24 @@ def test_paper_initial_state_option_pins_the_literal_x1_8cm():
     assert info["y_p"] == 0.08
     assert info["constraint_violated"]  # the paper's x1(0) = 8 cm is not on its reference
     assert float(env.unwrapped.observation_to_si(obs)["y_p"]) == pytest.approx(0.08, abs=1e-8)
+
+
+def test_reward_falls_with_the_error_from_1_through_half_at_the_bound_to_0_at_termination():
+    """One step from states offset from the reference by e: the reward is a decreasing
+    function of |e| with the documented anchor values (a zero action, so no effort term)."""
+    from exo_gym.batch import Batch, EnvConfig
+
+    offsets = np.linspace(0.0, 5e-3, 41)  # 0 .. 10 k_c
+    cfg = EnvConfig(scenario="paper")
+    b = Batch(offsets.size, cfg)
+    b.reset(np.ones(offsets.size, dtype=bool))
+    b.x[:, 0] += offsets
+    b.x[:, 1] = b.info[:, 11]  # move with the reference so the offset persists over the step
+    b.step(np.zeros(offsets.size))
+    z = np.abs(b.info[:, 3]) / cfg.k_c_m
+    order = np.argsort(z)
+    assert np.all(np.diff(b.reward[order]) <= 1e-12), "reward must not increase with the error"
+    assert b.reward[order[0]] > 0.99
+    near_bound = np.argmin(np.abs(z - 1.0))
+    assert abs(z[near_bound] - 1.0) < 0.2 and 0.35 < b.reward[near_bound] < 0.65
+    assert b.reward[order[-1]] < 0.05 and b.reward.min() >= 0.0
