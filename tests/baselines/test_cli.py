@@ -10,9 +10,11 @@ from baselines import CONTROLLERS
 from baselines.cli import main, parse_seeds
 
 
-def test_list_prints_every_controller(capsys):
+def test_list_prints_every_controller_then_every_pretrained_agent(capsys):
+    from train.agents import PRETRAINED
+
     assert main(["--list"]) == 0
-    assert capsys.readouterr().out.split() == CONTROLLERS
+    assert capsys.readouterr().out.split() == CONTROLLERS + list(PRETRAINED)
 
 
 @pytest.mark.parametrize(("text", "seeds"), [("0-3", [0, 1, 2, 3]), ("7", [7]), (" 2-2 ", [2])])
