@@ -68,36 +68,44 @@ def format_benchmark_table(summary: dict[str, dict[str, Any]], seeds: list[int])
     return "\n".join(lines)
 
 
-def _figures(summary: dict[str, dict[str, Any]], overlay: dict[str, dict[str, Any]], out: Path) -> list[Path]:
+def bar_figure(summary: dict[str, dict[str, Any]], path: Path) -> Path:
+    """RMSE and violation-fraction bars (mean across seeds; error bars one std, clipped at 0)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     names = list(summary)
-    written = []
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     x = np.arange(len(names))
     for ax, key, scale, label in (
-        (axes[0], "rmse_m", 1e3, "RMSE [mm]"),
+        (axes[0], "rmse_m", 1e3, "RMSE per episode [mm]"),
         (axes[1], "violation_fraction", 1.0, "violation fraction"),
     ):
         mean = np.array([summary[n][key + "_mean"] for n in names]) * scale
         std = np.array([summary[n][key + "_std"] for n in names]) * scale
-        ax.bar(x, mean, yerr=std, capsize=3, color="tab:blue")
+        ax.bar(x, mean, yerr=[np.minimum(std, mean), std], capsize=3, color="tab:blue")
         ax.set_xticks(x, names, rotation=30, ha="right", fontsize=8)
         ax.set_ylabel(label)
         ax.set_yscale("symlog", linthresh=1e-3 if key == "rmse_m" else 1e-4)
+        ax.set_ylim(bottom=0)
         ax.grid(alpha=0.3, axis="y")
     fig.tight_layout()
-    path = out / "benchmark_bars.png"
     fig.savefig(path, dpi=110)
     plt.close(fig)
-    written.append(path)
+    return path
+
+
+def overlay_figure(overlay: dict[str, dict[str, Any]], path: Path) -> Path:
+    """Tracking error of every method on one episode (the first benchmark seed)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(10, 4))
     for name, rec in overlay.items():
-        ax.plot(rec["t"], rec["error"] * 1e3, lw=0.8, label=name)
+        ax.plot(rec["t"], rec["error"] * 1e3, lw=0.7, alpha=0.8, label=name)
     k_c = next(iter(overlay.values()))["k_c"] * 1e3
     ax.axhline(k_c, color="k", ls="--", lw=0.8)
     ax.axhline(-k_c, color="k", ls="--", lw=0.8)
@@ -107,11 +115,9 @@ def _figures(summary: dict[str, dict[str, Any]], overlay: dict[str, dict[str, An
     ax.legend(fontsize=7, ncol=2)
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    path = out / "benchmark_overlay.png"
     fig.savefig(path, dpi=110)
     plt.close(fig)
-    written.append(path)
-    return written
+    return path
 
 
 def run_benchmark(names: list[str], seeds: list[int], out: Path, progress: bool = True) -> dict[str, Any]:
@@ -142,5 +148,6 @@ def run_benchmark(names: list[str], seeds: list[int], out: Path, progress: bool 
     )
     table = format_benchmark_table(summary, seeds)
     (out / "benchmark.md").write_text(table + "\n")
-    _figures(summary, overlay, out)
+    bar_figure(summary, out / "benchmark_bars.png")
+    overlay_figure(overlay, out / "benchmark_overlay.png")
     return {"summary": summary, "table": table}
