@@ -178,7 +178,8 @@ class ExoKneeEHAEnv(ConfigView, gym.Env[np.ndarray, np.ndarray]):
 
     On the reference, moving with it, pressures balancing its acceleration (see
     ``exo_gym.scenarios``); ``reset(options={"initial_state": (y, v, P1, P2)})`` pins any
-    other state, e.g. the paper's literal ``x1(0) = 8 cm``.
+    other state, e.g. the paper's literal ``x1(0) = 8 cm`` (1.9 cm = 38 k_c off the
+    reference: with the default ``termination_multiple`` it terminates at the first step).
 
     ## Episode End
 

@@ -109,7 +109,7 @@ class PlantParams:
     """Initial volume of the rod chamber V2 at y = 0. Deviation: printed 6.5 cm^3, which
     gives a negative volume for y > 2.17 cm; 65 cm^3 (a dropped digit) is chosen."""
     stroke_min_m: float = 0.0516
-    """Lower end stop of the rod. Not in the paper: y at theta = 55 deg (knee ROM)."""
+    """Lower end stop of the rod. Not in the paper: y at theta = 54.9 deg (knee ROM)."""
     stroke_max_m: float = 0.1379
     """Upper end stop of the rod. Not in the paper: y at theta = 130 deg (knee ROM)."""
     charge_pressure_pa: float = 0.5e6
