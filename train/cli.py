@@ -134,8 +134,19 @@ def load_hyperparams(algo: str, overrides: tuple[str, ...] = ()) -> dict[str, An
             if not isinstance(node.get(k), dict):
                 raise ValueError(f"hyperparameter override {item!r}: {k!r} is not a block of {algo}.yml")
             node = node[k]
-        node[leaf] = yaml.safe_load(value)
+        node[leaf] = _yaml_value(value)
     return hp
+
+
+def _yaml_value(text: str) -> Any:
+    """A YAML scalar, reading exponent floats such as ``1e-4`` as numbers (YAML 1.1 reads a string)."""
+    value = yaml.safe_load(text)
+    if isinstance(value, str):
+        try:
+            return float(value)
+        except ValueError:
+            return value
+    return value
 
 
 def _policy_kwargs(text: str | dict | None) -> dict[str, Any]:

@@ -129,8 +129,9 @@ def test_hyperparameter_files_and_overrides():
     for algo in ("ppo", "sac", "td3"):
         hp = load_hyperparams(algo)
         assert "policy" in hp and "residual" in hp and "env" in hp
-    hp = load_hyperparams("sac", ("residual.scale=0.05", "batch_size=64"))
+    hp = load_hyperparams("sac", ("residual.scale=0.05", "batch_size=64", "learning_rate=1e-4"))
     assert hp["residual"]["scale"] == 0.05 and hp["batch_size"] == 64
+    assert hp["learning_rate"] == 1e-4
     with pytest.raises(ValueError, match="key=value"):
         load_hyperparams("sac", ("oops",))
     with pytest.raises(ValueError, match="not a block"):
