@@ -21,7 +21,6 @@ import numpy as np
 
 from exo_gym.disturbances import DISTURBANCE_NAMES, paper_disturbances
 from exo_gym.faults import fault_values, paper_faults
-from exo_gym.geometry import rod_from_angle
 from exo_gym.params import GeometryParams, PlantParams
 from exo_gym.plant import (
     C_DELTA_MAX,
@@ -293,9 +292,3 @@ class Batch:
         if self.info[:, -1].any():
             bad = np.flatnonzero(self.info[:, -1])
             raise RuntimeError(f"non-finite plant state in env(s) {bad.tolist()}: please report this as a bug")
-
-
-def stroke_for_range_of_motion(theta_min_deg: float, theta_max_deg: float, geom: GeometryParams) -> tuple[float, float]:
-    """End stops [m] that allow exactly the given knee range of motion."""
-    y = rod_from_angle(np.radians([theta_min_deg, theta_max_deg]), geom)
-    return float(y[0]), float(y[1])
