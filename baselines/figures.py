@@ -37,18 +37,23 @@ def _fault_shading(ax: Any, rec: dict[str, Any]) -> None:
             ax.fill_between(t, 0, 1, where=active, color=color, alpha=0.08, transform=ax.get_xaxis_transform(), lw=0)
 
 
-def _tracking(rec: dict[str, Any], title: str, path: Path) -> None:
-    fig, ax = plt.subplots(figsize=(7, 3.6))
-    ax.plot(rec["t"], rec["y_p_ref"] * _CM, color="tab:red", lw=1.5, label="$y_{pd}$ (desired)")
-    ax.plot(rec["t"], rec["y_p"] * _CM, color="tab:blue", lw=1.0, ls="--", label="$y_p$ (actual)")
+def _finish(fig: Any, ax: Any, rec: dict[str, Any], ylabel: str, title: str, path: Path) -> None:
+    """Fault shading, labels, legend; save and close (the common end of the time plots)."""
     _fault_shading(ax, rec)
     ax.set_xlabel("t [s]")
-    ax.set_ylabel("rod displacement [cm]")
+    ax.set_ylabel(ylabel)
     ax.set_title(title)
     ax.legend(loc="upper right")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def _tracking(rec: dict[str, Any], title: str, path: Path) -> None:
+    fig, ax = plt.subplots(figsize=(7, 3.6))
+    ax.plot(rec["t"], rec["y_p_ref"] * _CM, color="tab:red", lw=1.5, label="$y_{pd}$ (desired)")
+    ax.plot(rec["t"], rec["y_p"] * _CM, color="tab:blue", lw=1.0, ls="--", label="$y_p$ (actual)")
+    _finish(fig, ax, rec, "rod displacement [cm]", title, path)
 
 
 def _error(rec: dict[str, Any], title: str, path: Path) -> None:
@@ -57,30 +62,16 @@ def _error(rec: dict[str, Any], title: str, path: Path) -> None:
     ax.plot(rec["t"], rec["error"] * _CM, color="tab:blue", lw=0.8, label="$e_1 = y_p - y_{pd}$")
     ax.axhline(kc, color="k", ls="--", lw=1.0, label="$\\pm k_c$")
     ax.axhline(-kc, color="k", ls="--", lw=1.0)
-    _fault_shading(ax, rec)
     lim = max(1.3 * kc, min(10 * kc, 1.1 * float(np.max(np.abs(rec["error"]))) * _CM))
     ax.set_ylim(-lim, lim)
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("tracking error [cm]")
-    ax.set_title(title)
-    ax.legend(loc="upper right")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _finish(fig, ax, rec, "tracking error [cm]", title, path)
 
 
 def _inputs(rec: dict[str, Any], title: str, path: Path) -> None:
     fig, ax = plt.subplots(figsize=(7, 3.6))
     ax.plot(rec["t"][1:], rec["u_cmd"][1:], color="tab:blue", lw=0.8, label="$u_c$ (commanded)")
     ax.plot(rec["t"][1:], rec["u"][1:], color="tab:orange", lw=0.8, ls="--", label="$u$ (applied)")
-    _fault_shading(ax, rec)
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("valve input [valve units]")
-    ax.set_title(title)
-    ax.legend(loc="upper right")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _finish(fig, ax, rec, "valve input [valve units]", title, path)
 
 
 def _geometry(rec: dict[str, Any], geometry: Any, path: Path) -> None:
