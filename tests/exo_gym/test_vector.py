@@ -11,11 +11,24 @@ from exo_gym.sb3 import ExoKneeSB3VecEnv
 from exo_gym.vector import ExoKneeEHAVectorEnv
 
 
+class _Trajectory:
+    """Observations, rewards, terminations, truncations and errors of one run."""
+
+    def __init__(self, obs, info):
+        self.rows = {"obs": [obs], "rew": [], "term": [], "trunc": [], "err": [info["error"]]}
+
+    def add(self, obs, r, te, tr, info):
+        for key, value in zip(self.rows, (obs, r, te, tr, info["error"]), strict=True):
+            self.rows[key].append(value)
+
+    def arrays(self):
+        return {k: np.array(v) for k, v in self.rows.items()}
+
+
 def _single_trajectory(seed, actions, **kwargs):
     """Run a single env with Gymnasium NEXT_STEP autoreset semantics by hand."""
     env = gym.make(exo_gym.ENV_ID, **kwargs)
-    obs, info = env.reset(seed=seed)
-    out = {"obs": [obs], "rew": [], "term": [], "trunc": [], "err": [info["error"]]}
+    traj = _Trajectory(*env.reset(seed=seed))
     pending = False
     for a in actions:
         if pending:
@@ -24,25 +37,15 @@ def _single_trajectory(seed, actions, **kwargs):
         else:
             obs, r, te, tr, info = env.step(a)
         pending = te or tr
-        out["obs"].append(obs)
-        out["rew"].append(r)
-        out["term"].append(te)
-        out["trunc"].append(tr)
-        out["err"].append(info["error"])
-    return {k: np.array(v) for k, v in out.items()}
+        traj.add(obs, r, te, tr, info)
+    return traj.arrays()
 
 
 def _vector_trajectory(venv, seed, actions):
-    obs, info = venv.reset(seed=seed)
-    out = {"obs": [obs], "rew": [], "term": [], "trunc": [], "err": [info["error"]]}
+    traj = _Trajectory(*venv.reset(seed=seed))
     for a in actions:
-        obs, r, te, tr, info = venv.step(a)
-        out["obs"].append(obs)
-        out["rew"].append(r)
-        out["term"].append(te)
-        out["trunc"].append(tr)
-        out["err"].append(info["error"])
-    return {k: np.array(v) for k, v in out.items()}
+        traj.add(*venv.step(a))
+    return traj.arrays()
 
 
 @pytest.mark.parametrize("n_envs", [3, 300])  # 300 runs the threaded kernel
