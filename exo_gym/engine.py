@@ -139,8 +139,12 @@ class Engine:
         self._obs_bounds = config.observation_bounds()
         self._k_c = config.k_c_m
         self._action1 = np.zeros(1)
-        self._step1 = None
-        self._autoreset1 = None
+        self._step1: dict[bool, Any] = {}
+        self._autoreset1: dict[bool, Any] = {}
+        #: Whether any env may be on the realistic chain (``state.chain != 0``): picks the
+        #: full stepping loops over the ideal ones. Set at every reset; an autoreset can
+        #: only set ``chain`` to the configuration's ``tier_draw``, which this includes.
+        self.full = bool(self.cfg[0]["tier_draw"] != 0.0)
         self._masks = {"_" + key: self.all for key in (*INFO_KEYS, "k_c")}
         self._k_c_all = np.full(n, config.k_c_m)
 
@@ -174,6 +178,7 @@ class Engine:
         _reset_all(self.n, mask, b, self.templates, self.cfg)
         if pins:
             self._apply_options(pins, mask)
+        self.full = bool(self.cfg[0]["tier_draw"] != 0.0 or (b.state["chain"] != 0.0).any())
         self.pending[mask] = False
 
     def prepare(self, options: Mapping[str, Any] | None) -> list[tuple[str, Any]]:
@@ -261,6 +266,7 @@ class Engine:
                 b.sig[name][mask] = v
         if any(n in chain_keys for n, _ in pins) or any(n == "faults" and _uses_chain(v) for n, v in pins):
             b.state["chain"][mask] = 1.0
+            self.full = True
         _init_rows(mask, b, self.cfg)
         if x0 is not None:
             for j, field in enumerate(("y_m", "v_m_s", "p1_pa", "p2_pa")):
@@ -271,26 +277,31 @@ class Engine:
     # -- stepping ---------------------------------------------------------------------------------
     def step(self, actions: np.ndarray) -> None:
         """Step every env once (no autoreset); ``actions`` (n,) float64, finite."""
-        if _step_all(self.n, self.b, self.cfg, actions):
+        if _step_all[self.full](self.n, self.b, self.cfg, actions):
             self._check_finite()
 
     def step_one(self, action: float) -> None:
         """:meth:`step` for a batch of one through the compiled loop's entry point (the single env's hot path)."""
         self._action1[0] = action
-        if self._step1 is None:
-            self._step1 = _step_all.entry_point(self.b, self.cfg, self._action1)
-        if self._step1(0, 1, self.b, self.cfg, self._action1):
+        step = self._step1.get(self.full)
+        if step is None:
+            step = self._step1[self.full] = _step_all[self.full].entry_point(self.b, self.cfg, self._action1)
+        if step(0, 1, self.b, self.cfg, self._action1):
             self._check_finite()
 
     def step_next_step(self, actions: np.ndarray) -> None:
         """Gymnasium NEXT_STEP autoreset: envs that ended at the previous step reset instead of stepping."""
         b = self.b
+        kernel = _autoreset_step[self.full]
         if self.n < PARALLEL_THRESHOLD:  # serial: the compiled loop's entry point, without numba's type dispatch
-            if self._autoreset1 is None:
-                self._autoreset1 = _autoreset_step.entry_point(self.pending, b, self.templates, self.cfg, actions)
-            bad = self._autoreset1(0, self.n, self.pending, b, self.templates, self.cfg, actions)
+            step = self._autoreset1.get(self.full)
+            if step is None:
+                step = self._autoreset1[self.full] = kernel.entry_point(
+                    self.pending, b, self.templates, self.cfg, actions
+                )
+            bad = step(0, self.n, self.pending, b, self.templates, self.cfg, actions)
         else:
-            bad = _autoreset_step(self.n, self.pending, b, self.templates, self.cfg, actions)
+            bad = kernel(self.n, self.pending, b, self.templates, self.cfg, actions)
         if bad:
             self._check_finite()
         self._update_truncation()

@@ -4,7 +4,8 @@ Per-env data live in named records (:class:`Batch`): the kernels read
 ``b.plant[i].bulk_modulus_pa``, never a column number. ``*_row`` functions do one env
 (observe, draw a new episode, start it, step it); every batch loop is a serial
 ``*_rows(lo, hi, ...)`` with a threaded twin, paired in a :class:`~exo_gym._jit.BatchKernel`
-(:data:`_step_all`, :data:`_autoreset_step`, :data:`_reset_all`). :func:`_paper_templates`
+(:data:`_step_all`, :data:`_autoreset_step`, :data:`_reset_all`); the stepping loops come
+in a full and an ideal variant (:func:`_step_row`). :func:`_paper_templates`
 builds what a reset copies before it draws. The episode plumbing around these loops is
 :class:`exo_gym.engine.Engine`.
 """
@@ -42,7 +43,9 @@ from exo_gym.tiers import TIERS, draw_tier
 
 __all__ = ["STATE_DTYPE", "Batch", "SameStep", "Templates"]
 
-#: Per-env dynamic state: plant, valve, command buffer, sensing filters and buffers.
+#: Per-env dynamic state: plant, valve, command buffer, sensing filters and buffers. The
+#: fields every step reads (plant state, valve, the path flag ``chain``) come first, in one
+#: cache line; the chain's buffers follow.
 STATE_DTYPE = struct_dtype(
     {
         "y_m": float,
@@ -50,13 +53,13 @@ STATE_DTYPE = struct_dtype(
         "p1_pa": float,
         "p2_pa": float,
         "valve": float,
-        "u_hist": (float, (MAX_INPUT_DELAY_STEPS + 1,)),
+        "chain": float,
         "y_prev_meas": float,
         "v_est": float,
+        "u_hist": (float, (MAX_INPUT_DELAY_STEPS + 1,)),
         "frozen": (float, (3,)),
         "frozen_on": (float, (3,)),
         "meas_hist": (float, (MAX_OBSERVATION_DELAY_STEPS + 1, 4)),
-        "chain": float,
     }
 )
 
@@ -111,8 +114,11 @@ def _clip(v, lo, hi):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, inline="always")
-def _observe_row(i, b, c, u_cmd, u, h, d, hit, first):  # pragma: no cover - compiled
-    """Fill env i's info and observation at its current time; return |e| / k_c."""
+def _observe_row(i, b, c, u_cmd, u, h, d, hit, first, full):  # pragma: no cover - compiled
+    """Fill env i's info and observation at its current time; return |e| / k_c.
+
+    ``full`` is a compile-time constant (see :func:`_step_row`).
+    """
     st = b.state[i]
     inf = b.info[i]
     t = b.k[i] * c.dt_s
@@ -123,7 +129,7 @@ def _observe_row(i, b, c, u_cmd, u, h, d, hit, first):  # pragma: no cover - com
     inf.fault_delta = d
     inf.hit_stop = 1.0 if hit else 0.0
     m = b.meas[i]
-    if st.chain != 0.0:
+    if full and st.chain != 0.0:
         lp, la, lb = measure(st, b.sen[i], b.faults[i], t, b.k[i], b.keys[i], c.dt_s, first, m)
         inf.sensor_fault_position = lp
         inf.sensor_fault_pressure_bore = la
@@ -166,12 +172,19 @@ def _init_row(i, b, c):  # pragma: no cover - compiled
     inf.sensor_fault_pressure_bore = 0.0
     inf.sensor_fault_pressure_rod = 0.0
     h, d = fault_values(b.faults[i], 0.0, c.delta_max)
-    _observe_row(i, b, c, 0.0, 0.0, h, d, False, True)
+    _observe_row(i, b, c, 0.0, 0.0, h, d, False, True, True)
 
 
 @nb.njit(cache=True, inline="always")
-def _step_row(i, b, c, action):  # pragma: no cover - compiled
-    """Advance env i by one control period and fill its outputs (actions are finite)."""
+def _step_row(i, b, c, action, full):  # pragma: no cover - compiled
+    """Advance env i by one control period and fill its outputs (actions are finite).
+
+    ``full`` is a compile-time constant: ``True`` in the loops that may meet an env on
+    the realistic chain (``state.chain != 0``), ``False`` in the ideal loops, which hold
+    no chain code at all. A row with ``chain == 0`` runs the same arithmetic in both,
+    so they agree bit for bit; the ideal loops are only faster (the chain code's mere
+    presence costs the ideal rows about 10 %, measured in benchmarks/throughput.py).
+    """
     dt = c.dt_s
     k = b.k[i]
     t0 = k * dt
@@ -186,7 +199,7 @@ def _step_row(i, b, c, action):  # pragma: no cover - compiled
     r1 = uniform(key, base + 1)
     r2 = uniform(key, base + 2)
     nsub = int(c.n_substeps)
-    if st.chain != 0.0:
+    if full and st.chain != 0.0:
         u = h * delayed_command(st, b.act[i], u_cmd, k) + d
         stuck = valve_stuck(f, t0)
         extra = leak_growth(f, t0)
@@ -199,35 +212,27 @@ def _step_row(i, b, c, action):  # pragma: no cover - compiled
         u = h * u_cmd + d
         hit = integrate_period(st, t0, dt, nsub, u, b.plant[i], b.sig[i], r0, r1, r2)
     b.k[i] += 1
-    z = _observe_row(i, b, c, u_cmd, u, h, d, hit, False)
+    z = _observe_row(i, b, c, u_cmd, u, h, d, hit, False, full)
     b.reward[i] = reward_of(z, a, c)
     b.terminated[i] = is_terminal(z, hit, c)
 
 
 # --- compiled loops -----------------------------------------------------------------------------
 # Each batch loop is a serial ``*_rows(lo, hi, ...)`` and a threaded twin that runs it on chunks.
-@nb.njit(cache=True)
-def _step_rows(lo, hi, b, cfg, action):  # pragma: no cover - compiled
-    c = cfg[0]
+# The stepping loops exist twice more: ``full`` (any env may be on the chain) and ``ideal``
+# (no env is; see :func:`_step_row`), as distinct functions, so distinct cache entries.
+@nb.njit(cache=True, inline="always")
+def _step_loop(lo, hi, b, c, action, full):  # pragma: no cover - compiled
     bad = 0
     for i in range(lo, hi):
-        _step_row(i, b, c, action)
+        _step_row(i, b, c, action, full)
         if b.info[i].nonfinite != 0.0:
             bad += 1
     return bad
 
 
-@nb.njit(cache=True, parallel=True)
-def _step_threaded(n, chunks, b, cfg, action):  # pragma: no cover - compiled
-    bad = 0
-    for j in nb.prange(chunks):
-        bad += _step_rows(j * n // chunks, (j + 1) * n // chunks, b, cfg, action)
-    return bad
-
-
-@nb.njit(cache=True)
-def _autoreset_rows(lo, hi, pending, b, tpl, cfg, action):  # pragma: no cover - compiled
-    c = cfg[0]
+@nb.njit(cache=True, inline="always")
+def _autoreset_loop(lo, hi, pending, b, tpl, c, action, full):  # pragma: no cover - compiled
     bad = 0
     for i in range(lo, hi):
         if pending[i]:
@@ -237,13 +242,44 @@ def _autoreset_rows(lo, hi, pending, b, tpl, cfg, action):  # pragma: no cover -
             b.reward[i] = 0.0
             b.terminated[i] = False
         else:
-            _step_row(i, b, c, action)
+            _step_row(i, b, c, action, full)
             if b.info[i].nonfinite != 0.0:
                 bad += 1
     return bad
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, error_model="numpy")
+def _step_rows(lo, hi, b, cfg, action):  # pragma: no cover - compiled
+    return _step_loop(lo, hi, b, cfg[0], action, True)
+
+
+@nb.njit(cache=True, parallel=True, error_model="numpy")
+def _step_threaded(n, chunks, b, cfg, action):  # pragma: no cover - compiled
+    bad = 0
+    for j in nb.prange(chunks):
+        bad += _step_rows(j * n // chunks, (j + 1) * n // chunks, b, cfg, action)
+    return bad
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _ideal_step_rows(lo, hi, b, cfg, action):  # pragma: no cover - compiled
+    return _step_loop(lo, hi, b, cfg[0], action, False)
+
+
+@nb.njit(cache=True, parallel=True, error_model="numpy")
+def _ideal_step_threaded(n, chunks, b, cfg, action):  # pragma: no cover - compiled
+    bad = 0
+    for j in nb.prange(chunks):
+        bad += _ideal_step_rows(j * n // chunks, (j + 1) * n // chunks, b, cfg, action)
+    return bad
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _autoreset_rows(lo, hi, pending, b, tpl, cfg, action):  # pragma: no cover - compiled
+    return _autoreset_loop(lo, hi, pending, b, tpl, cfg[0], action, True)
+
+
+@nb.njit(cache=True, parallel=True, error_model="numpy")
 def _autoreset_threaded(n, chunks, pending, b, tpl, cfg, action):  # pragma: no cover - compiled
     bad = 0
     for j in nb.prange(chunks):
@@ -251,7 +287,20 @@ def _autoreset_threaded(n, chunks, pending, b, tpl, cfg, action):  # pragma: no 
     return bad
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
+def _ideal_autoreset_rows(lo, hi, pending, b, tpl, cfg, action):  # pragma: no cover - compiled
+    return _autoreset_loop(lo, hi, pending, b, tpl, cfg[0], action, False)
+
+
+@nb.njit(cache=True, parallel=True, error_model="numpy")
+def _ideal_autoreset_threaded(n, chunks, pending, b, tpl, cfg, action):  # pragma: no cover - compiled
+    bad = 0
+    for j in nb.prange(chunks):
+        bad += _ideal_autoreset_rows(j * n // chunks, (j + 1) * n // chunks, pending, b, tpl, cfg, action)
+    return bad
+
+
+@nb.njit(cache=True, error_model="numpy")
 def _reset_rows(lo, hi, mask, b, tpl, cfg):  # pragma: no cover - compiled
     c = cfg[0]
     for i in range(lo, hi):
@@ -260,18 +309,22 @@ def _reset_rows(lo, hi, mask, b, tpl, cfg):  # pragma: no cover - compiled
             _init_row(i, b, c)
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, parallel=True, error_model="numpy")
 def _reset_threaded(n, chunks, mask, b, tpl, cfg):  # pragma: no cover - compiled
     for j in nb.prange(chunks):
         _reset_rows(j * n // chunks, (j + 1) * n // chunks, mask, b, tpl, cfg)
 
 
-_step_all = BatchKernel(_step_rows, _step_threaded)
-_autoreset_step = BatchKernel(_autoreset_rows, _autoreset_threaded)
+#: Stepping loops by path: ``[full]`` may meet chain rows, ``[ideal]`` may not (the engine chooses).
+_step_all = {True: BatchKernel(_step_rows, _step_threaded), False: BatchKernel(_ideal_step_rows, _ideal_step_threaded)}
+_autoreset_step = {
+    True: BatchKernel(_autoreset_rows, _autoreset_threaded),
+    False: BatchKernel(_ideal_autoreset_rows, _ideal_autoreset_threaded),
+}
 _reset_all = BatchKernel(_reset_rows, _reset_threaded)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _init_rows(mask, b, cfg):  # pragma: no cover - compiled
     c = cfg[0]
     for i in range(b.k.shape[0]):
@@ -279,13 +332,13 @@ def _init_rows(mask, b, cfg):  # pragma: no cover - compiled
             _init_row(i, b, c)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _observe_rows(mask, b, cfg):  # pragma: no cover - compiled
     c = cfg[0]
     for i in range(b.k.shape[0]):
         if mask[i]:
             h, d = fault_values(b.faults[i], b.k[i] * c.dt_s, c.delta_max)
-            _observe_row(i, b, c, 0.0, 0.0, h, d, False, True)
+            _observe_row(i, b, c, 0.0, 0.0, h, d, False, True, True)
 
 
 def _paper_templates(config: EnvConfig) -> Templates:

@@ -133,3 +133,44 @@ def test_batched_controller_drives_vector_env():
         worst = max(worst, float(np.abs(info["error"]).max()))
         assert not te.any()
     assert worst < venv.k_c
+
+
+@pytest.mark.parametrize("scenario", ["paper", "random"])
+def test_ideal_and_full_loops_agree_bit_for_bit_on_ideal_rows(scenario):
+    """The ideal stepping loops are the full ones without the chain code: same bits on chain-free rows."""
+    from engine_helpers import make_engine, same
+
+    from exo_gym.kernels import _autoreset_step, _step_all
+
+    n = 5
+    full, ideal = make_engine(n, key=9, scenario=scenario), make_engine(n, key=9, scenario=scenario)
+    assert not full.full and not ideal.full and (full.b.state["chain"] == 0.0).all()
+    rng = np.random.default_rng(1)
+    pending = np.zeros(n, dtype=bool)
+    for k in range(400):
+        a = rng.uniform(-1, 1, n)
+        pending[:] = k % 97 == 96  # some autoresets too
+        if pending.any():
+            _autoreset_step[True](n, pending, full.b, full.templates, full.cfg, a)
+            _autoreset_step[False](n, pending, ideal.b, ideal.templates, ideal.cfg, a)
+        else:
+            _step_all[True](n, full.b, full.cfg, a)
+            _step_all[False](n, ideal.b, ideal.cfg, a)
+    for name in full.b._fields:
+        assert same(getattr(full.b, name), getattr(ideal.b, name)), name
+
+
+def test_engine_takes_the_full_loops_once_an_env_is_on_the_chain():
+    from exo_gym.params import SensingParams
+
+    venv = ExoKneeEHAVectorEnv(num_envs=2, scenario="paper")
+    venv.reset(seed=0)
+    assert not venv._engine.full
+    venv.reset(seed=0, options={"sensing": SensingParams(position_noise_m=5e-6)})
+    assert venv._engine.full and (venv._engine.b.state["chain"] == 1.0).all()
+    noisy = venv.step(np.zeros((2, 1), dtype=np.float32))[0]
+    venv.reset(seed=0)  # back on the ideal plant: the ideal loops again
+    assert not venv._engine.full
+    clean = venv.step(np.zeros((2, 1), dtype=np.float32))[0]
+    assert not np.array_equal(noisy[:, 0], clean[:, 0]), "the sensing chain must have acted"
+    assert ExoKneeEHAVectorEnv(num_envs=2, scenario="realistic")._engine.full
