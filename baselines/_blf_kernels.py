@@ -224,7 +224,7 @@ def _chain_model(st, prm, g3, g4p, g4n, u_c, dt):  # pragma: no cover - compiled
     return g3 + (g4p if uv_mean >= 0.0 else g4n) * uv_mean
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _blf_rows(lo, hi, obs, state, reset, prm, scale, shift, plant, sig0, centres, inv_widths, act):  # pragma: no cover
     p = prm[0]
     scratch = np.empty(N_RBF)
@@ -234,7 +234,7 @@ def _blf_rows(lo, hi, obs, state, reset, prm, scale, shift, plant, sig0, centres
         act[i] = _blf_row(obs[i], state[i], p, scale, shift, plant[0], sig0[0], centres, inv_widths, scratch)
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, parallel=True, error_model="numpy")
 def _blf_threaded(
     n, chunks, obs, state, reset, prm, scale, shift, plant, sig0, centres, inv_widths, act
 ):  # pragma: no cover

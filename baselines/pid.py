@@ -30,7 +30,7 @@ def _flow_feedforward(y, v_ref, p1, p2, plant, sig0):  # pragma: no cover - comp
     return input_for(-a0, ap - a0, a0 - an)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _pid_rows(lo, hi, obs, state, reset, prm_, scale, shift, plant, sig0, act):  # pragma: no cover
     prm = prm_[0]
     for i in range(lo, hi):
@@ -54,7 +54,7 @@ def _pid_rows(lo, hi, obs, state, reset, prm_, scale, shift, plant, sig0, act): 
         act[i] = u / umax
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, parallel=True, error_model="numpy")
 def _pid_threaded(n, chunks, obs, state, reset, prm, scale, shift, plant, sig0, act):  # pragma: no cover
     for j in nb.prange(chunks):
         _pid_rows(j * n // chunks, (j + 1) * n // chunks, obs, state, reset, prm, scale, shift, plant, sig0, act)
