@@ -471,7 +471,8 @@ def test_vector_sub_env_matches_single_env_on_the_tiers(env_id):
     for i in range(n_envs):
         single = single_trajectory(40 + i, actions[:, i], env_id=env_id, max_episode_steps=120)
         for key in vec:
-            assert np.array_equal(vec[key][:, i], single[key]), (i, key)
+            diff = np.flatnonzero((vec[key][:, i] != single[key]).reshape(len(single[key]), -1).any(axis=1))
+            assert diff.size == 0, (i, key, diff[:5], vec[key][diff[:5], i], single[key][diff[:5]])
 
 
 @pytest.mark.parametrize(
