@@ -92,12 +92,15 @@ class BatchController:
         if obs.dtype != np.float64:
             obs = obs.astype(np.float64)
         n = obs.shape[0]
-        finite = np.isfinite(obs).all(axis=1)
-        if not finite.all():
-            bad = np.flatnonzero(~finite)
-            raise ValueError(
-                f"observation must be finite; rows {bad[:10].tolist()} hold NaN or inf (internal state left unchanged)"
-            )
+        # fast path: a finite sum means every entry is finite (an overflow to inf only sends
+        # us to the exact row test); isfinite(...).all(axis=1) alone costs ~17 ns per env
+        if not np.isfinite(obs.sum()):
+            finite = np.isfinite(obs).all(axis=1)
+            if not finite.all():
+                bad = np.flatnonzero(~finite)
+                raise ValueError(
+                    f"observation must be finite; rows {bad[:10].tolist()} hold NaN or inf (internal state left unchanged)"
+                )
         es = None
         if episode_start is not None:
             es = np.asarray(episode_start, dtype=np.bool_).reshape(-1)

@@ -42,3 +42,11 @@ def test_non_numeric_observation_raises(obs):
     ctrl = make_controller("blf-ftc", gym.make(exo_gym.ENV_ID))
     with pytest.raises(ValueError, match="numeric"):
         ctrl.predict(obs)
+
+
+def test_huge_finite_observations_are_accepted():
+    """The fast finiteness test (a finite sum) must not refuse finite entries whose sum overflows."""
+    env = gym.make(exo_gym.ENV_ID)
+    ctrl = make_controller("pid", env)
+    a, _ = ctrl.predict(np.full((2, 8), 1e308))
+    assert a.shape == (2, 1) and np.isfinite(a).all()
