@@ -1,10 +1,15 @@
 # Residual RecurrentPPO (sb3-contrib, zoo algo name ppo_lstm) for the harsh tier, where
 # sensor faults make the observation non-Markov: an LSTM over the residual observation.
+# The harsh entry is the recipe of the shipped residual-ppo-harsh (ppo.yml's harsh entry:
+# blf-chain, scale 0.05, decision period 10, 4 envs, n_steps 1024, batch 256, 5 epochs,
+# lr 3e-4, gamma 0.98, log_std_init -2) with the LSTM policy on top; n_timesteps from a
+# timing probe (16k steps alone, 1 thread: ~9 s per 4096-step rollout after ~90 s of
+# start-up) for ~30-35 min: 720,896 = 176 rollouts of 4 x 1024; see docs/training.md.
 default: &residual_ppo_lstm
   n_timesteps: 1500000
   n_envs: 4
   policy: MlpLstmPolicy
-  n_steps: 512
+  n_steps: 1024
   batch_size: 256
   n_epochs: 5
   learning_rate: 3.0e-4
@@ -24,4 +29,11 @@ default: &residual_ppo_lstm
     - train.callbacks.ResidualInit
     - train.callbacks.ProtocolSeeds
 
-exo_gym/ExoKneeEHA-Harsh-v0: *residual_ppo_lstm
+exo_gym/ExoKneeEHA-Harsh-v0:
+  <<: *residual_ppo_lstm
+  n_timesteps: 720896
+  env_wrapper:
+    - baselines.residual.ResidualOnController:
+        base: blf-chain
+        scale: 0.05
+        decision_period: 10
