@@ -136,9 +136,13 @@ class ResidualPolicy:
     ``decision_period`` ticks of each env's episode and its residual held, exactly as in
     training (:class:`ResidualHold`).
 
+    A recurrent agent (sb3-contrib's ``RecurrentPPO``: ``agent.policy.lstm_actor``) keeps
+    one LSTM state per env, carried from decision to decision and started afresh at each
+    episode's first decision (``episode_start``), as SB3's ``evaluate_policy`` does.
+
     Args:
-        agent: an object with SB3's ``predict(obs, deterministic=...)`` over the extended
-            observation.
+        agent: an object with SB3's ``predict(obs, state=..., episode_start=...,
+            deterministic=...)`` over the extended observation.
         base: the base policy, or ``None``.
         scale: residual authority.
         decision_period: control ticks per agent decision.
@@ -154,6 +158,11 @@ class ResidualPolicy:
         self.name = name
         self._hold: ResidualHold | None = None
         self._tick = np.zeros(0, dtype=np.int64)
+        lstm = getattr(getattr(agent, "policy", None), "lstm_actor", None)
+        #: (layers, hidden size) of a recurrent agent's actor LSTM, else None.
+        self._lstm_shape = None if lstm is None else (int(lstm.num_layers), int(lstm.hidden_size))
+        self._lstm: tuple[np.ndarray, np.ndarray] | None = None
+        self._first = np.zeros(0, dtype=bool)  # the next decision is the episode's first
 
     def reset(self, n_envs: int | None = None) -> None:
         """Start new episodes in every env (optionally for a new batch size)."""
@@ -161,10 +170,15 @@ class ResidualPolicy:
             self._allocate(1 if n_envs is None else int(n_envs))
         self._hold.mark_start()
         self._tick[:] = 0
+        self._first[:] = True
 
     def _allocate(self, n: int) -> None:
         self._hold = ResidualHold(self.base, self.scale, self.decision_period, n)
         self._tick = np.zeros(n, dtype=np.int64)
+        self._first = np.ones(n, dtype=bool)
+        if self._lstm_shape is not None:
+            layers, hidden = self._lstm_shape
+            self._lstm = (np.zeros((layers, n, hidden), np.float32), np.zeros((layers, n, hidden), np.float32))
 
     def predict(
         self, observation: np.ndarray, state: Any = None, episode_start: Any = None, deterministic: bool = True
@@ -181,10 +195,19 @@ class ResidualPolicy:
             start = np.asarray(episode_start, dtype=bool).reshape(n)
             hold.mark_start(start)
             self._tick[start] = 0
+            self._first[start] = True
         hold.observe(obs2)
         ask = self._tick % self.decision_period == 0
         if ask.any():
-            res, _ = self.agent.predict(hold.extend(obs2)[ask], deterministic=deterministic)
+            x = hold.extend(obs2)[ask]
+            if self._lstm is None:
+                res, _ = self.agent.predict(x, deterministic=deterministic)
+            else:
+                h, c = self._lstm
+                res, (h[:, ask], c[:, ask]) = self.agent.predict(
+                    x, state=(h[:, ask], c[:, ask]), episode_start=self._first[ask], deterministic=deterministic
+                )
+            self._first[ask] = False
             hold.hold(res, ask)
         self._tick += 1
         act = hold.applied().copy()

@@ -120,3 +120,40 @@ def test_residual_policy_with_zero_agent_equals_base():
         a, _ = pol.predict(obs)
         obs, *_ = env.step(a)
         assert np.array_equal(obs, ref_obs[k + 1])
+
+
+def test_residual_policy_carries_a_recurrent_agents_state_per_env():
+    """RecurrentPPO-like agents: each env's LSTM state goes from decision to decision; episode_start resets it."""
+    from types import SimpleNamespace
+
+    from exo_gym.residual import ResidualPolicy
+
+    class Counter:
+        """h counts the decisions of an env's episode; the action reports the count it was given."""
+
+        policy = SimpleNamespace(lstm_actor=SimpleNamespace(num_layers=1, hidden_size=2))
+
+        def __init__(self):
+            self.starts = []
+
+        def predict(self, obs, state=None, episode_start=None, deterministic=True):
+            h, c = state
+            self.starts.append(np.asarray(episode_start).copy())
+            h = np.where(np.asarray(episode_start)[None, :, None], 0.0, h) + 1.0
+            return h[0, :, :1].astype(np.float32) * 1e-3, (h, c)
+
+    agent = Counter()
+    pol = ResidualPolicy(agent, None, scale=1.0, decision_period=2)
+    obs = np.zeros((3, 8), np.float32)
+    seen = []
+    for k in range(8):
+        start = np.array([k == 0, k == 0, k in (0, 4)])  # env 2 starts a new episode at tick 4
+        a, _ = pol.predict(obs, episode_start=start)
+        seen.append(a[:, 0].copy())
+    seen = np.round(np.array(seen) * 1e3).astype(int)
+    # decisions at ticks 0, 2, 4, 6: envs 0 and 1 count 1, 2, 3, 4; env 2 restarts at tick 4
+    assert seen[::2].tolist() == [[1, 1, 1], [2, 2, 2], [3, 3, 1], [4, 4, 2]]
+    assert [s.tolist() for s in agent.starts] == [[True] * 3, [False] * 3, [False, False, True], [False] * 3]
+    pol.reset()
+    a, _ = pol.predict(obs)
+    assert np.round(a[:, 0] * 1e3).tolist() == [1, 1, 1] and agent.starts[-1].all()
