@@ -91,7 +91,9 @@ def test_a_killed_worker_leaves_a_failed_retried_trial_and_the_other_goes_on(tmp
     failed = [t for t in trials if t.state == TrialState.FAIL]
     assert len(failed) == 1 and not [t for t in trials if t.state == TrialState.RUNNING]
     retried = [t for t in trials if t.system_attrs.get("failed_trial") == failed[0].number]
-    assert len(retried) == 1 and retried[0].params == failed[0].params
+    # the retry re-uses every parameter the killed trial had sampled; a worker killed while
+    # still sampling leaves fewer, and the retry samples the rest afresh
+    assert len(retried) == 1 and failed[0].params.items() <= retried[0].params.items()
     assert len([t for t in trials if t.state == TrialState.COMPLETE]) >= 3
     assert len({t.number for t in trials}) == len(trials)
 
