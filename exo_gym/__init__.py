@@ -15,6 +15,8 @@ imports the module before the colon). Nothing runs at interpreter start-up.
 
 from __future__ import annotations
 
+from exo_gym import _numba_inline
+
 __version__ = "0.2.0"
 
 #: The ideal plant (scenarios ``paper`` and ``random``, default ``random``).
@@ -43,4 +45,5 @@ def register_envs() -> None:
         )
 
 
+_numba_inline.apply()  # before anything compiles: numba's inliner made cold compiles 4x slower
 register_envs()
