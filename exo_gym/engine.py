@@ -34,7 +34,6 @@ from exo_gym.kernels import (
     STATE_DTYPE,
     Batch,
     SameStep,
-    _autoreset_step,
     _init_rows,
     _observe_rows,
     _paper_templates,
@@ -116,12 +115,12 @@ class Engine:
         t = self.templates
         self.b = Batch(
             state=np.zeros(n, dtype=STATE_DTYPE),
-            plant=np.repeat(t.plant, n),
-            act=np.repeat(t.act, n),
-            sen=np.repeat(t.sen, n),
-            limb=np.repeat(t.limb, n),
-            sig=np.repeat(t.sig, n),
-            faults=np.repeat(t.faults, n),
+            plant=np.repeat(t["plant"], n),
+            act=np.repeat(t["act"], n),
+            sen=np.repeat(t["sen"], n),
+            limb=np.repeat(t["limb"], n),
+            sig=np.repeat(t["sig"], n),
+            faults=np.repeat(t["faults"], n),
             keys=np.zeros(n, dtype=np.uint64),
             base_keys=np.zeros(n, dtype=np.uint64),
             episodes=np.zeros(n, dtype=np.int64),
@@ -139,8 +138,8 @@ class Engine:
         self._obs_bounds = config.observation_bounds()
         self._k_c = config.k_c_m
         self._action1 = np.zeros(1)
-        self._step1: dict[bool, Any] = {}
-        self._autoreset1: dict[bool, Any] = {}
+        self._step1: dict[bool, Any] = {}  # the serial loops' entry points, by path (full or ideal)
+        self._none_pending = np.zeros(n, dtype=bool)
         #: Whether any env may be on the realistic chain (``state.chain != 0``): picks the
         #: full stepping loops over the ideal ones. Set at every reset; an autoreset can
         #: only set ``chain`` to the configuration's ``tier_draw``, which this includes.
@@ -276,36 +275,34 @@ class Engine:
 
     # -- stepping ---------------------------------------------------------------------------------
     def step(self, actions: np.ndarray) -> None:
-        """Step every env once (no autoreset); ``actions`` (n,) float64, finite."""
-        if _step_all[self.full](self.n, self.b, self.cfg, actions):
-            self._check_finite()
+        """Step every env once (no autoreset); ``actions`` (n,) finite."""
+        self._run(self._none_pending, np.ascontiguousarray(actions, dtype=np.float64))
 
     def step_one(self, action: float) -> None:
-        """:meth:`step` for a batch of one through the compiled loop's entry point (the single env's hot path)."""
+        """:meth:`step` for a batch of one (the single env's hot path)."""
         self._action1[0] = action
-        step = self._step1.get(self.full)
-        if step is None:
-            step = self._step1[self.full] = _step_all[self.full].entry_point(self.b, self.cfg, self._action1)
-        if step(0, 1, self.b, self.cfg, self._action1):
-            self._check_finite()
+        self._run(self._none_pending, self._action1)
 
     def step_next_step(self, actions: np.ndarray) -> None:
         """Gymnasium NEXT_STEP autoreset: envs that ended at the previous step reset instead of stepping."""
+        self._run(self.pending, actions)
+        self._update_truncation()
+        np.logical_or(self.b.terminated, self.truncated, out=self.pending)
+
+    def _run(self, pending: np.ndarray, actions: np.ndarray) -> None:
+        """The stepping loop of the current path; envs in ``pending`` start their next episode instead."""
         b = self.b
-        kernel = _autoreset_step[self.full]
         if self.n < PARALLEL_THRESHOLD:  # serial: the compiled loop's entry point, without numba's type dispatch
-            step = self._autoreset1.get(self.full)
+            step = self._step1.get(self.full)
             if step is None:
-                step = self._autoreset1[self.full] = kernel.entry_point(
-                    self.pending, b, self.templates, self.cfg, actions
+                step = self._step1[self.full] = _step_all[self.full].entry_point(
+                    pending, b, self.templates, self.cfg, actions
                 )
-            bad = step(0, self.n, self.pending, b, self.templates, self.cfg, actions)
+            bad = step(0, self.n, pending, b, self.templates, self.cfg, actions)
         else:
-            bad = kernel(self.n, self.pending, b, self.templates, self.cfg, actions)
+            bad = _step_all[self.full](self.n, pending, b, self.templates, self.cfg, actions)
         if bad:
             self._check_finite()
-        self._update_truncation()
-        np.logical_or(b.terminated, self.truncated, out=self.pending)
 
     def step_same_step(self, actions: np.ndarray, keep_info: bool = False) -> SameStep:
         """SB3 convention: step, then reset envs that ended in the same call.

@@ -4,8 +4,8 @@ Per-env data live in named records (:class:`Batch`): the kernels read
 ``b.plant[i].bulk_modulus_pa``, never a column number. ``*_row`` functions do one env
 (observe, draw a new episode, start it, step it); every batch loop is a serial
 ``*_rows(lo, hi, ...)`` with a threaded twin, paired in a :class:`~exo_gym._jit.BatchKernel`
-(:data:`_step_all`, :data:`_autoreset_step`, :data:`_reset_all`); the stepping loops come
-in a full and an ideal variant (:func:`_step_row`). :func:`_paper_templates`
+(:data:`_step_all`, :data:`_reset_all`); the stepping loop comes in a full and an
+ideal variant (:func:`_step_row`) and does the autoreset. :func:`_paper_templates`
 builds what a reset copies before it draws. The episode plumbing around these loops is
 :class:`exo_gym.engine.Engine`.
 """
@@ -41,7 +41,7 @@ from exo_gym.sensing import delayed_command, measure
 from exo_gym.task import assess, is_terminal, reward_of, write_observation
 from exo_gym.tiers import TIERS, draw_tier
 
-__all__ = ["STATE_DTYPE", "Batch", "SameStep", "Templates"]
+__all__ = ["STATE_DTYPE", "TEMPLATE_FIELDS", "Batch", "SameStep"]
 
 #: Per-env dynamic state: plant, valve, command buffer, sensing filters and buffers. The
 #: fields every step reads (plant state, valve, the path flag ``chain``) come first, in one
@@ -94,17 +94,8 @@ class SameStep(NamedTuple):
     info: np.ndarray | None  # (n,) info records of the step, before the resets
 
 
-class Templates(NamedTuple):
-    """What a reset copies before it draws: the paper's episode and the scenario ranges."""
-
-    plant: np.ndarray
-    act: np.ndarray
-    sen: np.ndarray
-    limb: np.ndarray
-    sig: np.ndarray
-    faults: np.ndarray
-    rc: np.ndarray  # random-scenario ranges
-    tc: np.ndarray  # tier ranges
+#: The fields of a reset template (see :func:`_paper_templates`).
+TEMPLATE_FIELDS = ("plant", "act", "sen", "limb", "sig", "faults", "rc", "tc")
 
 
 # --- compiled rows ------------------------------------------------------------------------------
@@ -144,21 +135,33 @@ def _observe_row(i, b, c, u_cmd, u, h, d, hit, first, full):  # pragma: no cover
 @nb.njit(cache=True, inline="always")
 def _draw_row(i, b, tpl, c):  # pragma: no cover - compiled
     b.keys[i] = mix64(b.base_keys[i] ^ mix64(np.uint64(b.episodes[i])))
-    b.plant[i] = tpl.plant[0]
-    b.act[i] = tpl.act[0]
-    b.sen[i] = tpl.sen[0]
-    b.limb[i] = tpl.limb[0]
-    b.sig[i] = tpl.sig[0]
-    b.faults[i] = tpl.faults[0]
+    t = tpl[0]
+    b.plant[i] = t.plant
+    b.act[i] = t.act
+    b.sen[i] = t.sen
+    b.limb[i] = t.limb
+    b.sig[i] = t.sig
+    b.faults[i] = t.faults
     if c.random_draw != 0.0:
-        draw_random(b.plant[i], b.sig[i], b.faults[i], tpl.rc[0], b.keys[i])
+        draw_random(b.plant[i], b.sig[i], b.faults[i], t.rc, b.keys[i])
     if c.tier_draw != 0.0:
-        draw_tier(b.act[i], b.sen[i], b.limb[i], b.faults[i], tpl.tc[0], b.keys[i])
+        draw_tier(b.act[i], b.sen[i], b.limb[i], b.faults[i], t.tc, b.keys[i])
     b.state[i].chain = c.tier_draw
 
 
-@nb.njit(cache=True, inline="always")
+# The reset path runs once per episode, so it is compiled once, as called functions
+# (:func:`_begin_row`, :func:`_init_row`, :func:`_observe_now`), and not inlined into
+# every loop: inlining it cost each stepping loop tens of seconds of compile time.
+@nb.njit(cache=True, error_model="numpy")
+def _observe_now(i, b, c):  # pragma: no cover - compiled
+    """Fill env i's info and observation at its current time, without a step (reset, pinned state)."""
+    h, d = fault_values(b.faults[i], b.k[i] * c.dt_s, c.delta_max)
+    _observe_row(i, b, c, 0.0, 0.0, h, d, False, True, True)
+
+
+@nb.njit(cache=True, error_model="numpy")
 def _init_row(i, b, c):  # pragma: no cover - compiled
+    """Start env i's drawn episode: the state on the reference, empty buffers, the first observation."""
     b.k[i] = 0
     st = b.state[i]
     initial_state_on_reference(st, b.plant[i], b.limb[i], b.sig[i], c)
@@ -171,8 +174,14 @@ def _init_row(i, b, c):  # pragma: no cover - compiled
     inf.sensor_fault_position = 0.0
     inf.sensor_fault_pressure_bore = 0.0
     inf.sensor_fault_pressure_rod = 0.0
-    h, d = fault_values(b.faults[i], 0.0, c.delta_max)
-    _observe_row(i, b, c, 0.0, 0.0, h, d, False, True, True)
+    _observe_now(i, b, c)
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _begin_row(i, b, tpl, c):  # pragma: no cover - compiled
+    """Draw env i's episode from its key and episode counter, and start it."""
+    _draw_row(i, b, tpl, c)
+    _init_row(i, b, c)
 
 
 @nb.njit(cache=True, inline="always")
@@ -219,26 +228,17 @@ def _step_row(i, b, c, action, full):  # pragma: no cover - compiled
 
 # --- compiled loops -----------------------------------------------------------------------------
 # Each batch loop is a serial ``*_rows(lo, hi, ...)`` and a threaded twin that runs it on chunks.
-# The stepping loops exist twice more: ``full`` (any env may be on the chain) and ``ideal``
-# (no env is; see :func:`_step_row`), as distinct functions, so distinct cache entries.
+# The stepping loop exists twice: ``full`` (any env may be on the chain) and ``ideal`` (no env
+# is; see :func:`_step_row`), as distinct functions, so distinct cache entries. It also does
+# the Gymnasium NEXT_STEP autoreset: an env with ``pending[i]`` starts its next episode
+# instead of stepping (a plain step passes no pending env).
 @nb.njit(cache=True, inline="always")
-def _step_loop(lo, hi, b, c, action, full):  # pragma: no cover - compiled
-    bad = 0
-    for i in range(lo, hi):
-        _step_row(i, b, c, action, full)
-        if b.info[i].nonfinite != 0.0:
-            bad += 1
-    return bad
-
-
-@nb.njit(cache=True, inline="always")
-def _autoreset_loop(lo, hi, pending, b, tpl, c, action, full):  # pragma: no cover - compiled
+def _step_loop(lo, hi, pending, b, tpl, c, action, full):  # pragma: no cover - compiled
     bad = 0
     for i in range(lo, hi):
         if pending[i]:
             b.episodes[i] += 1
-            _draw_row(i, b, tpl, c)
-            _init_row(i, b, c)
+            _begin_row(i, b, tpl, c)
             b.reward[i] = 0.0
             b.terminated[i] = False
         else:
@@ -249,54 +249,28 @@ def _autoreset_loop(lo, hi, pending, b, tpl, c, action, full):  # pragma: no cov
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _step_rows(lo, hi, b, cfg, action):  # pragma: no cover - compiled
-    return _step_loop(lo, hi, b, cfg[0], action, True)
+def _step_rows(lo, hi, pending, b, tpl, cfg, action):  # pragma: no cover - compiled
+    return _step_loop(lo, hi, pending, b, tpl, cfg[0], action, True)
 
 
 @nb.njit(cache=True, parallel=True, error_model="numpy")
-def _step_threaded(n, chunks, b, cfg, action):  # pragma: no cover - compiled
+def _step_threaded(n, chunks, pending, b, tpl, cfg, action):  # pragma: no cover - compiled
     bad = 0
     for j in nb.prange(chunks):
-        bad += _step_rows(j * n // chunks, (j + 1) * n // chunks, b, cfg, action)
+        bad += _step_rows(j * n // chunks, (j + 1) * n // chunks, pending, b, tpl, cfg, action)
     return bad
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _ideal_step_rows(lo, hi, b, cfg, action):  # pragma: no cover - compiled
-    return _step_loop(lo, hi, b, cfg[0], action, False)
+def _ideal_step_rows(lo, hi, pending, b, tpl, cfg, action):  # pragma: no cover - compiled
+    return _step_loop(lo, hi, pending, b, tpl, cfg[0], action, False)
 
 
 @nb.njit(cache=True, parallel=True, error_model="numpy")
-def _ideal_step_threaded(n, chunks, b, cfg, action):  # pragma: no cover - compiled
+def _ideal_step_threaded(n, chunks, pending, b, tpl, cfg, action):  # pragma: no cover - compiled
     bad = 0
     for j in nb.prange(chunks):
-        bad += _ideal_step_rows(j * n // chunks, (j + 1) * n // chunks, b, cfg, action)
-    return bad
-
-
-@nb.njit(cache=True, error_model="numpy")
-def _autoreset_rows(lo, hi, pending, b, tpl, cfg, action):  # pragma: no cover - compiled
-    return _autoreset_loop(lo, hi, pending, b, tpl, cfg[0], action, True)
-
-
-@nb.njit(cache=True, parallel=True, error_model="numpy")
-def _autoreset_threaded(n, chunks, pending, b, tpl, cfg, action):  # pragma: no cover - compiled
-    bad = 0
-    for j in nb.prange(chunks):
-        bad += _autoreset_rows(j * n // chunks, (j + 1) * n // chunks, pending, b, tpl, cfg, action)
-    return bad
-
-
-@nb.njit(cache=True, error_model="numpy")
-def _ideal_autoreset_rows(lo, hi, pending, b, tpl, cfg, action):  # pragma: no cover - compiled
-    return _autoreset_loop(lo, hi, pending, b, tpl, cfg[0], action, False)
-
-
-@nb.njit(cache=True, parallel=True, error_model="numpy")
-def _ideal_autoreset_threaded(n, chunks, pending, b, tpl, cfg, action):  # pragma: no cover - compiled
-    bad = 0
-    for j in nb.prange(chunks):
-        bad += _ideal_autoreset_rows(j * n // chunks, (j + 1) * n // chunks, pending, b, tpl, cfg, action)
+        bad += _ideal_step_rows(j * n // chunks, (j + 1) * n // chunks, pending, b, tpl, cfg, action)
     return bad
 
 
@@ -305,8 +279,7 @@ def _reset_rows(lo, hi, mask, b, tpl, cfg):  # pragma: no cover - compiled
     c = cfg[0]
     for i in range(lo, hi):
         if mask[i]:
-            _draw_row(i, b, tpl, c)
-            _init_row(i, b, c)
+            _begin_row(i, b, tpl, c)
 
 
 @nb.njit(cache=True, parallel=True, error_model="numpy")
@@ -315,12 +288,8 @@ def _reset_threaded(n, chunks, mask, b, tpl, cfg):  # pragma: no cover - compile
         _reset_rows(j * n // chunks, (j + 1) * n // chunks, mask, b, tpl, cfg)
 
 
-#: Stepping loops by path: ``[full]`` may meet chain rows, ``[ideal]`` may not (the engine chooses).
+#: Stepping loops by path: ``[True]`` may meet chain rows, ``[False]`` may not (the engine chooses).
 _step_all = {True: BatchKernel(_step_rows, _step_threaded), False: BatchKernel(_ideal_step_rows, _ideal_step_threaded)}
-_autoreset_step = {
-    True: BatchKernel(_autoreset_rows, _autoreset_threaded),
-    False: BatchKernel(_ideal_autoreset_rows, _ideal_autoreset_threaded),
-}
 _reset_all = BatchKernel(_reset_rows, _reset_threaded)
 
 
@@ -337,32 +306,41 @@ def _observe_rows(mask, b, cfg):  # pragma: no cover - compiled
     c = cfg[0]
     for i in range(b.k.shape[0]):
         if mask[i]:
-            h, d = fault_values(b.faults[i], b.k[i] * c.dt_s, c.delta_max)
-            _observe_row(i, b, c, 0.0, 0.0, h, d, False, True, True)
+            _observe_now(i, b, c)
 
 
-def _paper_templates(config: EnvConfig) -> Templates:
-    def one(dtype, rec):
-        a = np.zeros(1, dtype=dtype)
-        a[0] = rec
-        return a
+def _paper_templates(config: EnvConfig) -> np.ndarray:
+    """What a reset copies before it draws: the paper's episode and the scenario ranges.
 
-    sig = np.zeros(1, dtype=SIGNAL_BANK_DTYPE)
-    sig[0]["reference"] = paper_reference().to_row()
-    for name, s in paper_disturbances().items():
-        sig[0][name] = s.to_row()
-    rc = one(config.random_config.to_record().dtype, config.random_config.to_record())
-    tc_rec = (config.tier_config or _default_tier()).to_record()
-    return Templates(
-        plant=one(PLANT_DTYPE, config.plant.to_record()),
-        act=one(ACTUATION_DTYPE, ActuationParams().to_record()),
-        sen=one(SENSING_DTYPE, SensingParams().to_record()),
-        limb=one(LIMB_DTYPE, LimbParams().to_record()),
-        sig=sig,
-        faults=one(FAULT_DTYPE, paper_faults().to_record()),
-        rc=rc,
-        tc=one(tc_rec.dtype, tc_rec),
+    One record (a (1,) structured array with the fields :data:`TEMPLATE_FIELDS`), so that
+    the compiled loops take it as one argument: each array argument of a compiled call
+    costs about 50 ns to unbox, which the single env pays at every step.
+    """
+    rc = config.random_config.to_record()
+    tc = (config.tier_config or _default_tier()).to_record()
+    dtypes = (
+        PLANT_DTYPE,
+        ACTUATION_DTYPE,
+        SENSING_DTYPE,
+        LIMB_DTYPE,
+        SIGNAL_BANK_DTYPE,
+        FAULT_DTYPE,
+        rc.dtype,
+        tc.dtype,
     )
+    tpl = np.zeros(1, dtype=np.dtype(list(zip(TEMPLATE_FIELDS, dtypes, strict=True))))
+    t = tpl[0]
+    t["plant"] = config.plant.to_record()
+    t["act"] = ActuationParams().to_record()
+    t["sen"] = SensingParams().to_record()
+    t["limb"] = LimbParams().to_record()
+    t["sig"]["reference"] = paper_reference().to_row()
+    for name, s in paper_disturbances().items():
+        t["sig"][name] = s.to_row()
+    t["faults"] = paper_faults().to_record()
+    t["rc"] = rc
+    t["tc"] = tc
+    return tpl
 
 
 def _default_tier():

@@ -140,7 +140,7 @@ def test_ideal_and_full_loops_agree_bit_for_bit_on_ideal_rows(scenario):
     """The ideal stepping loops are the full ones without the chain code: same bits on chain-free rows."""
     from engine_helpers import make_engine, same
 
-    from exo_gym.kernels import _autoreset_step, _step_all
+    from exo_gym.kernels import _step_all
 
     n = 5
     full, ideal = make_engine(n, key=9, scenario=scenario), make_engine(n, key=9, scenario=scenario)
@@ -150,12 +150,9 @@ def test_ideal_and_full_loops_agree_bit_for_bit_on_ideal_rows(scenario):
     for k in range(400):
         a = rng.uniform(-1, 1, n)
         pending[:] = k % 97 == 96  # some autoresets too
-        if pending.any():
-            _autoreset_step[True](n, pending, full.b, full.templates, full.cfg, a)
-            _autoreset_step[False](n, pending, ideal.b, ideal.templates, ideal.cfg, a)
-        else:
-            _step_all[True](n, full.b, full.cfg, a)
-            _step_all[False](n, ideal.b, ideal.cfg, a)
+        pending[k % n] |= k % 89 == 88
+        _step_all[True](n, pending, full.b, full.templates, full.cfg, a)
+        _step_all[False](n, pending, ideal.b, ideal.templates, ideal.cfg, a)
     for name in full.b._fields:
         assert same(getattr(full.b, name), getattr(ideal.b, name)), name
 
