@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -51,5 +52,16 @@ def popen_train(args: list[str], cwd: Path, env: dict | None = None) -> subproce
     e = {**os.environ, "OMP_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1", "PYTHONPATH": str(ROOT), **(env or {})}
     out = open(cwd / f"worker_{len(list(cwd.glob('worker_*.log')))}.log", "w")  # noqa: SIM115
     return subprocess.Popen(
-        [sys.executable, "-m", "train", *args], cwd=cwd, env=e, stdout=out, stderr=subprocess.STDOUT
+        [sys.executable, "-m", "train", *args],
+        cwd=cwd,
+        env=e,
+        stdout=out,
+        stderr=subprocess.STDOUT,
+        preexec_fn=_default_sigint,  # noqa: PLW1509 - no threads are started before the fork matters here
     )
+
+
+def _default_sigint() -> None:
+    """The child's SIGINT back to the default: a shell's background job (``cmd &``) starts with it
+    ignored, and a Python started with SIGINT ignored installs no KeyboardInterrupt handler."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
