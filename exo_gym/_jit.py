@@ -11,9 +11,14 @@ vector env steps 1024 envs about 1.8x faster than the serial one when it has the
 to itself, but two processes stepping at once with two spinning OpenMP threads each
 collapse to about a quarter of that. So :class:`BatchKernel` does not trust the thread
 count: it times its calls and keeps the faster variant, re-trying the other one every
-:data:`PROBE_EVERY` calls (an exponential moving average of the time per call). The
-rows of a batch are independent, so both variants give the same results bit for bit,
-and the choice changes only speed.
+:data:`PROBE_EVERY` calls. Each variant's time is the median of its last :data:`WINDOW`
+calls, per batch size: on a shared machine single calls are sometimes several times
+slower (the process or one worker thread descheduled), and a moving average let one such
+call switch a process alone to the serial loop for hundreds of calls (measured at
+N = 1024: runs at 1.45 M env-steps/s instead of 2.1 M, in half the processes). The
+median ignores a lone slow call and follows a sustained slow-down (two processes at
+once) within a few calls. The rows of a batch are independent, so both variants give
+the same results bit for bit, and the choice changes only speed.
 
 Thread count: ``EXO_GYM_NUM_THREADS`` (environment) or :func:`set_num_threads`; 1
 disables the threaded twins. Batches below :data:`PARALLEL_THRESHOLD` run serially.
@@ -39,7 +44,8 @@ __all__ = ["PARALLEL_THRESHOLD", "BatchKernel", "get_num_threads", "set_num_thre
 PARALLEL_THRESHOLD = 256
 #: Every this many calls the variant not in use is timed again.
 PROBE_EVERY = 64
-_EMA = 0.2
+#: A variant's time per call is the median of its last this many (warm) calls.
+WINDOW = 5
 
 _num_threads: int | None = None
 
@@ -67,6 +73,35 @@ def get_num_threads() -> int:
     return _num_threads
 
 
+class _Choice:
+    """Serial or threaded for one batch size: the variant whose recent calls were faster."""
+
+    __slots__ = ("calls", "samples")
+
+    def __init__(self) -> None:
+        self.calls = 0
+        self.samples: tuple[list[float], list[float]] = ([], [])  # seconds per call: serial, threaded
+
+    def pick(self) -> int:
+        """0 (serial) or 1 (threaded) for the next call."""
+        self.calls += 1
+        serial, threaded = self.samples
+        if not serial or not threaded:  # first calls: compile (untimed), then time each
+            return 0 if not serial else 1
+        v = 1 if _median(threaded) <= _median(serial) else 0
+        return 1 - v if self.calls % PROBE_EVERY == 0 else v
+
+    def record(self, v: int, seconds: float) -> None:
+        s = self.samples[v]
+        s.append(seconds)
+        if len(s) > WINDOW:
+            del s[0]
+
+
+def _median(x: list[float]) -> float:
+    return sorted(x)[len(x) // 2]
+
+
 class BatchKernel:
     """A compiled batch loop; call it as ``kernel(n, *args)`` with ``n`` the batch size.
 
@@ -81,22 +116,17 @@ class BatchKernel:
         self.rows = rows
         self.threaded = threaded
         self.__doc__ = rows.__doc__
-        self._time = [0.0, 0.0]  # EMA of seconds per call: serial, threaded (0: not yet timed)
-        self._calls = 0
+        self._choices: dict[int, _Choice] = {}  # by batch size
 
     def __call__(self, n: int, *args):
         """Run the loop over ``n`` rows; returns what ``rows`` returns (summed over chunks)."""
         threads = get_num_threads()
         if n < PARALLEL_THRESHOLD or threads < 2:
             return self.rows(0, n, *args)
-        self._calls += 1
-        ts, tt = self._time
-        if ts == 0.0 or tt == 0.0:  # first calls: compile (untimed), then time each once
-            v = 0 if ts == 0.0 else 1
-        else:
-            v = 1 if tt <= ts else 0
-            if self._calls % PROBE_EVERY == 0:
-                v = 1 - v
+        choice = self._choices.get(n)
+        if choice is None:
+            choice = self._choices[n] = _Choice()
+        v = choice.pick()
         warm = len((self.threaded if v else self.rows).signatures) > 0
         t0 = time.perf_counter()
         if v:
@@ -104,11 +134,14 @@ class BatchKernel:
             out = self.threaded(n, 4 * threads, *args)
         else:
             out = self.rows(0, n, *args)
-        dt = time.perf_counter() - t0
         if warm:
-            old = self._time[v]
-            self._time[v] = dt if old == 0.0 else (1 - _EMA) * old + _EMA * dt
+            choice.record(v, time.perf_counter() - t0)
         return out
+
+    def uses_threads(self, n: int) -> bool:
+        """Whether the threaded variant is currently the faster one for batches of ``n``."""
+        c = self._choices.get(n)
+        return c is not None and all(c.samples) and _median(c.samples[1]) <= _median(c.samples[0])
 
     def entry_point(self, *args):
         """The compiled serial ``rows`` for these argument types, callable without numba's type dispatch.
@@ -119,8 +152,3 @@ class BatchKernel:
         """
         self.rows(0, 0, *args)  # compiles (or loads) the overload for these types
         return self.rows.overloads[tuple(nb.typeof(a) for a in (0, 0, *args))].entry_point
-
-    @property
-    def use_threads(self) -> bool:
-        """Whether the threaded variant is currently the faster one."""
-        return self._time[1] != 0.0 and self._time[1] <= self._time[0]
