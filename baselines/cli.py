@@ -17,8 +17,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
-from baselines.evaluation import POLICIES, policy_names, register_policy
 from baselines.metrics import AGGREGATE_METRICS, strict_json
+from baselines.policies import POLICIES, policy_names, register_policy
 from baselines.runner import paper_metrics
 
 __all__ = ["POLICIES", "build_parser", "main", "paper_metrics", "parse_seeds", "register_policy"]

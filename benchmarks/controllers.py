@@ -36,7 +36,8 @@ def time_calls(ctrl, obs: np.ndarray, calls: int) -> float:
 def time_evaluation(n_seeds: int, serial_seeds: int) -> None:
     """Batched vs serial evaluation of every policy name (seconds)."""
     from baselines.agents import load_agent, pretrained_names
-    from baselines.evaluation import evaluate, policy_names
+    from baselines.evaluation import evaluate
+    from baselines.policies import policy_names
     from baselines.runner import run_episode
 
     seeds = list(range(1000, 1000 + n_seeds))

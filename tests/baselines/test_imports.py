@@ -53,7 +53,7 @@ def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
 
 def test_the_graph_sees_function_level_imports():
     g = import_graph()
-    assert "baselines.controllers" in g["baselines.evaluation"]
+    assert "baselines.agents" in g["baselines.policies"]  # imported inside policy_names
     assert "baselines.benchmark" in g["baselines.cli"]  # imported inside cmd_benchmark
 
 
