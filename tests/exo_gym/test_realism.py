@@ -453,14 +453,7 @@ def test_gymnasium_and_sb3_env_checkers_pass_for_the_tiers(env_id):
         env.close()
 
 
-_FLAKY_HARSH = pytest.mark.xfail(
-    strict=False,
-    reason="under investigation: in 3 of about 9 full-suite runs from a fresh clone, sub-env 0's truncation flags "
-    "differed from the single env's while observations, rewards and terminations matched; never reproduced alone",
-)
-
-
-@pytest.mark.parametrize("env_id", [TIER_IDS[0], pytest.param(TIER_IDS[1], marks=_FLAKY_HARSH)])
+@pytest.mark.parametrize("env_id", TIER_IDS)
 def test_vector_sub_env_matches_single_env_on_the_tiers(env_id):
     n_envs, steps = 3, 300
     actions = np.random.default_rng(2).uniform(-1, 1, (steps, n_envs, 1)).astype(np.float32)
@@ -472,7 +465,12 @@ def test_vector_sub_env_matches_single_env_on_the_tiers(env_id):
         single = single_trajectory(40 + i, actions[:, i], env_id=env_id, max_episode_steps=120)
         for key in vec:
             diff = np.flatnonzero((vec[key][:, i] != single[key]).reshape(len(single[key]), -1).any(axis=1))
-            assert diff.size == 0, (i, key, diff[:5], vec[key][diff[:5], i], single[key][diff[:5]])
+            ends = {
+                "vector ends": np.flatnonzero(vec["term"][:, i] | vec["trunc"][:, i]),
+                "single ends": np.flatnonzero(single["term"] | single["trunc"]),
+                "vector terms": np.flatnonzero(vec["term"][:, i]),
+            }
+            assert diff.size == 0, (i, key, diff[:5], vec[key][diff[:5], i], single[key][diff[:5]], ends)
 
 
 @pytest.mark.parametrize(

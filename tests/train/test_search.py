@@ -10,15 +10,22 @@ from pathlib import Path
 
 import pytest
 
-pytest.importorskip("rl_zoo3", reason="needs the [train] extra")
 sys.path.insert(0, str(Path(__file__).parent))
+from zoo_helpers import HAS_ZOO  # noqa: E402
+
+if not HAS_ZOO:
+    pytest.skip("needs the [train] extra", allow_module_level=True)
 
 import optuna
 from optuna.trial import TrialState
 from zoo_helpers import ENV_NAME, FAST_EVAL, popen_train, run_train, tiny_conf
 
-import train.search  # noqa: F401  (installs the search spaces and the heartbeat storage)
-from train.search import convert, heartbeat_storage, sample_offpolicy, sample_onpolicy
+
+def _search():
+    """train.search (imports rl_zoo3, and installs the search spaces: call it inside a test)."""
+    import train.search
+
+    return train.search
 
 
 def _optimize_args(tmp_path, algo, storage, n_trials, budget, seed=100000):
@@ -32,7 +39,9 @@ def _optimize_args(tmp_path, algo, storage, n_trials, budget, seed=100000):
 def test_search_spaces_are_the_residual_ones_and_convert_to_model_kwargs():
     from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER, HYPERPARAMS_SAMPLER
 
-    assert HYPERPARAMS_SAMPLER["ppo"] is sample_onpolicy and HYPERPARAMS_CONVERTER["sac"] is convert
+    search = _search()
+    sample_offpolicy, sample_onpolicy = search.sample_offpolicy, search.sample_onpolicy
+    assert HYPERPARAMS_SAMPLER["ppo"] is sample_onpolicy and HYPERPARAMS_CONVERTER["sac"] is search.convert
     study = optuna.create_study()
     t = study.ask()
     off = HYPERPARAMS_SAMPLER["sac"](t, 1, 1, {})
@@ -45,6 +54,7 @@ def test_search_spaces_are_the_residual_ones_and_convert_to_model_kwargs():
 
 def test_rdb_storage_gets_a_heartbeat_journal_stays(tmp_path, monkeypatch):
     monkeypatch.setenv("EXO_GYM_HEARTBEAT", "7")
+    heartbeat_storage = _search().heartbeat_storage
     s = heartbeat_storage(f"sqlite:///{tmp_path}/sub/db.sqlite")
     assert isinstance(s, optuna.storages.RDBStorage) and s.get_heartbeat_interval() == 7
     assert (tmp_path / "sub").is_dir()

@@ -7,17 +7,19 @@ from pathlib import Path
 
 import pytest
 
-pytest.importorskip("rl_zoo3", reason="needs the [train] extra")
 sys.path.insert(0, str(Path(__file__).parent))
+from zoo_helpers import HAS_ZOO  # noqa: E402
+
+if not HAS_ZOO:
+    pytest.skip("needs the [train] extra", allow_module_level=True)
 
 import gymnasium as gym
 import numpy as np
 import torch as th
 import yaml
-from rl_zoo3.utils import ALGOS
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import DummyVecEnv
-from zoo_helpers import ENV_ID, ENV_NAME, FAST_EVAL, HYPERPARAMS, ROOT, shipped_entry, tiny_conf
+from zoo_helpers import ENV_ID, ENV_NAME, FAST_EVAL, HYPERPARAMS, ROOT, shipped_entry, tiny_conf, zoo_algos
 
 from baselines.residual import ResidualOnController
 from train.__main__ import main, zoo_argv
@@ -34,7 +36,7 @@ def _venv(n=1, steps=300):
 def _model(algo, **kw):
     defaults = {"n_steps": 16, "batch_size": 16} if algo.startswith("ppo") else {"batch_size": 32, "learning_starts": 0}
     policy = "MlpLstmPolicy" if algo == "ppo_lstm" else "MlpPolicy"
-    return ALGOS[algo](policy, _venv(), seed=0, device="cpu", **{**defaults, **kw})
+    return zoo_algos()[algo](policy, _venv(), seed=0, device="cpu", **{**defaults, **kw})
 
 
 @pytest.mark.parametrize("algo", ["sac", "tqc", "crossq", "td3", "ppo", "ppo_lstm"])
@@ -115,7 +117,7 @@ def test_zoo_smoke_run_of_each_shipped_recipe(tmp_path, algo, monkeypatch):
     cfg = yaml.load((run / ENV_NAME / "config.yml").read_text(), Loader=yaml.UnsafeLoader)
     assert cfg["env_wrapper"][0]["baselines.residual.ResidualOnController"]["base"] == "blf-ftc"
     assert np.load(run / "evaluations.npz")["results"].shape[1] == 10  # one episode per seed 5000-5009
-    model = ALGOS[algo].load(run / f"{ENV_NAME}.zip", device="cpu")
+    model = zoo_algos()[algo].load(run / f"{ENV_NAME}.zip", device="cpu")
     assert model.observation_space.shape == (9,) and model.num_timesteps >= 256
 
 
@@ -155,7 +157,7 @@ def test_pretrained_agents_in_zoo_format_run_in_their_zoo_env(name):
     ((cls, kw),) = cfg["env_wrapper"][0].items()
     assert cls == "baselines.residual.ResidualOnController"
     env = ResidualOnController(gym.make(args["env"], max_episode_steps=200), **kw)
-    model = ALGOS[args["algo"]].load(d / "model.zip", device="cpu")
+    model = zoo_algos()[args["algo"]].load(d / "model.zip", device="cpu")
     assert model.observation_space.shape == env.observation_space.shape
     obs, _ = env.reset(seed=5000)
     for _ in range(20):

@@ -1,7 +1,15 @@
-"""Tiny versions of the shipped zoo YAML files, and a subprocess runner of ``python -m train``."""
+"""Tiny versions of the shipped zoo YAML files, and a subprocess runner of ``python -m train``.
+
+``import rl_zoo3`` replaces Gymnasium's ``TimeLimit`` process-wide (``rl_zoo3/gym_patches.py``:
+``truncated`` is False when an episode terminates at the limit). pytest imports every test
+module before it runs any test, so the train tests import rl_zoo3 (and ``train.search``,
+which imports it) only inside their tests: otherwise the patch is in place while the
+exo_gym and baselines tests run (``tests/conftest.py`` checks that it is not).
+"""
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import signal
 import subprocess
@@ -9,6 +17,9 @@ import sys
 from pathlib import Path
 
 import yaml
+
+#: Whether the [train] extra is installed (found without importing it).
+HAS_ZOO = importlib.util.find_spec("rl_zoo3") is not None
 
 ROOT = Path(__file__).resolve().parents[2]
 HYPERPARAMS = ROOT / "train" / "hyperparams"
@@ -65,3 +76,10 @@ def _default_sigint() -> None:
     """The child's SIGINT back to the default: a shell's background job (``cmd &``) starts with it
     ignored, and a Python started with SIGINT ignored installs no KeyboardInterrupt handler."""
     signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def zoo_algos() -> dict:
+    """rl_zoo3's algorithm registry (imports rl_zoo3: call it inside a test)."""
+    from rl_zoo3.utils import ALGOS
+
+    return ALGOS
