@@ -24,7 +24,7 @@ import numpy as np
 
 from exo_gym.config import EnvConfig
 from exo_gym.disturbances import SIGNAL_BANK_DTYPE
-from exo_gym.plant import rhs
+from exo_gym.plant import derivatives, loads_at
 
 __all__ = ["ZERO_SIGNALS", "observation_affine", "x3_terms", "x3_terms_py"]
 
@@ -38,19 +38,28 @@ def observation_affine(config: EnvConfig) -> tuple[np.ndarray, np.ndarray]:
 
 
 @nb.njit(cache=True, inline="always")
-def x3_dot(y, v, p1, p2, u, plant, sig0):  # pragma: no cover - compiled
-    """dx3/dt [m/s^3] of the nominal model at input ``u``, from the plant's RHS."""
-    _, _, dp1, dp2 = rhs(0.0, y, v, p1, p2, u, plant, sig0, 0.0, 0.0, 0.0)
+def _x3_rate(y, v, p1, p2, u, plant, loads):  # pragma: no cover - compiled
+    """dx3/dt [m/s^3] of the nominal model at input ``u``, from the plant's derivatives."""
+    f_ext, q_li, q_le1, q_le2 = loads
+    _, _, dp1, dp2 = derivatives(
+        y, v, p1, p2, u, plant, f_ext, q_li, q_le1, q_le2, plant.internal_leak_coeff_m3_per_s_pa, plant.mass_kg
+    )
     return (plant.area_bore_m2 * dp1 - plant.area_rod_m2 * dp2) / plant.mass_kg
 
 
 @nb.njit(cache=True, inline="always")
 def x3_terms(y, v, p1, p2, plant, sig0):  # pragma: no cover - compiled
-    """(x3 [m/s^2], g3 [m/s^3], g4 for u > 0, g4 for u < 0 [m/s^3 per valve unit])."""
+    """(x3 [m/s^2], g3 [m/s^3], g4 for u > 0, g4 for u < 0 [m/s^3 per valve unit]).
+
+    The three rates are the plant's RHS (``exo_gym.plant.rhs``) at u = 0, 1, -1; the loads
+    of ``sig0`` do not depend on u, so they are evaluated once (the same values as three
+    ``rhs`` calls, bit for bit; about 12 ns of the controller's 60 per env).
+    """
     x3 = (p1 * plant.area_bore_m2 - p2 * plant.area_rod_m2) / plant.mass_kg
-    f0 = x3_dot(y, v, p1, p2, 0.0, plant, sig0)
-    g4_pos = x3_dot(y, v, p1, p2, 1.0, plant, sig0) - f0
-    g4_neg = f0 - x3_dot(y, v, p1, p2, -1.0, plant, sig0)
+    loads = loads_at(sig0, 0.0, 0.0, 0.0, 0.0)
+    f0 = _x3_rate(y, v, p1, p2, 0.0, plant, loads)
+    g4_pos = _x3_rate(y, v, p1, p2, 1.0, plant, loads) - f0
+    g4_neg = f0 - _x3_rate(y, v, p1, p2, -1.0, plant, loads)
     return x3, f0, g4_pos, g4_neg
 
 
