@@ -89,7 +89,10 @@ class BatchController:
             obs = obs.reshape(1, N_OBS)
         elif obs.ndim != 2 or obs.shape[1] != N_OBS:
             raise ValueError(f"observation must have shape ({N_OBS},) or (N, {N_OBS}), got {obs.shape}")
-        if obs.dtype != np.float64:
+        if obs.dtype != np.float64 and obs.dtype != np.float32:
+            # the envs' float32 observations go to the compiled loop as they are (it widens
+            # each entry exactly, so the result is the same bits); a copy to float64 here cost
+            # the closed loop 25-40 us per step at N = 1024 (the controller 98-122 -> 73-83 us)
             obs = obs.astype(np.float64)
         n = obs.shape[0]
         # fast path: a finite sum means every entry is finite (an overflow to inf only sends
