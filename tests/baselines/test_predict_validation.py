@@ -50,3 +50,18 @@ def test_huge_finite_observations_are_accepted():
     ctrl = make_controller("pid", env)
     a, _ = ctrl.predict(np.full((2, 8), 1e308))
     assert a.shape == (2, 1) and np.isfinite(a).all()
+
+
+@pytest.mark.parametrize("name", CONTROLLERS)
+def test_float32_and_float64_observations_give_the_same_bits(name):
+    """float32 observations reach the compiled loop as they are; widening them first changes nothing."""
+    venv = gym.make_vec(exo_gym.ENV_ID, num_envs=3, vectorization_mode="vector_entry_point")
+    c32, c64 = make_controller(name, venv), make_controller(name, venv)
+    obs, _ = venv.reset(seed=8)
+    assert obs.dtype == np.float32
+    for _ in range(200):
+        a32, _ = c32.predict(obs)
+        a64, _ = c64.predict(obs.astype(np.float64))
+        assert a32.tobytes() == a64.tobytes()
+        obs = venv.step(a32)[0]
+    assert c32.internal_state.tobytes() == c64.internal_state.tobytes() and np.abs(a32).max() > 0
