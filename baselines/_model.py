@@ -53,7 +53,7 @@ def x3_terms(y, v, p1, p2, plant, sig0):  # pragma: no cover - compiled
 
     The three rates are the plant's RHS (``exo_gym.plant.rhs``) at u = 0, 1, -1; the loads
     of ``sig0`` do not depend on u, so they are evaluated once (the same values as three
-    ``rhs`` calls, bit for bit; about 12 ns of the controller's 60 per env).
+    ``rhs`` calls, bit for bit; measured 3-8 ns of the controller's ~60 per env).
     """
     x3 = (p1 * plant.area_bore_m2 - p2 * plant.area_rod_m2) / plant.mass_kg
     loads = loads_at(sig0, 0.0, 0.0, 0.0, 0.0)

@@ -138,11 +138,6 @@ class BatchKernel:
             choice.record(v, time.perf_counter() - t0)
         return out
 
-    def uses_threads(self, n: int) -> bool:
-        """Whether the threaded variant is currently the faster one for batches of ``n``."""
-        c = self._choices.get(n)
-        return c is not None and all(c.samples) and _median(c.samples[1]) <= _median(c.samples[0])
-
     def entry_point(self, *args):
         """The compiled serial ``rows`` for these argument types, callable without numba's type dispatch.
 
