@@ -33,7 +33,11 @@ from exo_gym.faults import FaultSchedule
 from exo_gym.kernels import (
     STATE_DTYPE,
     Batch,
+    InfoColumns,
     SameStep,
+    _FLAG_AT,
+    _LABEL_AT,
+    _REAL_AT,
     _init_rows,
     _observe_rows,
     _paper_templates,
@@ -42,7 +46,7 @@ from exo_gym.kernels import (
 )
 from exo_gym.params import ActuationParams, LimbParams, PlantParams, SensingParams
 from exo_gym.signals import Signal
-from exo_gym.task import INFO_BOOL, INFO_DTYPE, INFO_FIELDS, INFO_INT, N_OBS
+from exo_gym.task import INFO_BOOL, INFO_DTYPE, INFO_FIELDS, INFO_INT, INFO_KEYS, INFO_REAL, N_OBS
 
 __all__ = ["STATE_DTYPE", "Batch", "Engine", "RESET_OPTIONS"]
 
@@ -57,12 +61,17 @@ RESET_OPTIONS: tuple[str, ...] = (
     "sensing",
     "limb",
 )
-# info_arrays views the info records as a float64 matrix: every field is one float64
+# the kernels and info_arrays view the info records as a float64 matrix: every field is one float64
 assert INFO_DTYPE.itemsize == 8 * len(INFO_DTYPE.names)
 assert all(INFO_DTYPE[name] == np.float64 for name in INFO_DTYPE.names)
-#: Info keys the front ends report (``nonfinite`` is the engine's own guard).
-INFO_KEYS: tuple[str, ...] = INFO_FIELDS[:-1]
-assert INFO_FIELDS[-1] == "nonfinite"
+assert INFO_FIELDS[-1] == "nonfinite" and INFO_KEYS == INFO_FIELDS[:-1]
+#: Where each reported key is found in :class:`~exo_gym.kernels.InfoColumns`, in the order of INFO_KEYS.
+_COLUMN_OF: tuple[tuple[str, str, int], ...] = tuple(
+    (key, "flag", INFO_BOOL.index(key)) if key in INFO_BOOL
+    else (key, "label", INFO_INT.index(key)) if key in INFO_INT
+    else (key, "real", INFO_REAL.index(key))
+    for key in INFO_KEYS
+)  # fmt: skip
 
 
 def _seed_rng(seed: Any) -> np.random.Generator:
@@ -113,6 +122,7 @@ class Engine:
         self.cfg = config.kernel_record()
         self.templates = _paper_templates(config)
         t = self.templates
+        info = np.zeros(n, dtype=INFO_DTYPE)
         self.b = Batch(
             state=np.zeros(n, dtype=STATE_DTYPE),
             plant=np.repeat(t["plant"], n),
@@ -129,7 +139,8 @@ class Engine:
             meas=np.zeros((n, 4)),
             reward=np.zeros(n),
             terminated=np.zeros(n, dtype=bool),
-            info=np.zeros(n, dtype=INFO_DTYPE),
+            info=info,
+            info_flat=info.view(np.float64).reshape(n, len(INFO_FIELDS)),
         )
         self.started = np.zeros(n, dtype=bool)
         self.pending = np.zeros(n, dtype=bool)
@@ -140,6 +151,9 @@ class Engine:
         self._action1 = np.zeros(1)
         self._step1: dict[bool, Any] = {}  # the serial loops' entry points, by path (full or ideal)
         self._none_pending = np.zeros(n, dtype=bool)
+        self._no_columns = InfoColumns.empty(0)
+        #: The info columns of the last NEXT_STEP step (fresh arrays each step), until anything else changes the envs.
+        self._columns: InfoColumns | None = None
         #: Whether any env may be on the realistic chain (``state.chain != 0``): picks the
         #: full stepping loops over the ideal ones. Set at every reset; an autoreset can
         #: only set ``chain`` to the configuration's ``tier_draw``, which this includes.
@@ -165,6 +179,7 @@ class Engine:
         """
         mask = self.all if mask is None else mask
         b = self.b
+        self._columns = None
         for i in np.flatnonzero(mask):
             s = seeds[i]
             if s is not None or not self.started[i]:
@@ -276,31 +291,38 @@ class Engine:
     # -- stepping ---------------------------------------------------------------------------------
     def step(self, actions: np.ndarray) -> None:
         """Step every env once (no autoreset); ``actions`` (n,) finite."""
-        self._run(self._none_pending, np.ascontiguousarray(actions, dtype=np.float64))
+        self._columns = None
+        self._run(self._none_pending, np.ascontiguousarray(actions, dtype=np.float64), self._no_columns)
 
     def step_one(self, action: float) -> None:
         """:meth:`step` for a batch of one (the single env's hot path)."""
         self._action1[0] = action
-        self._run(self._none_pending, self._action1)
+        self._run(self._none_pending, self._action1, self._no_columns)
 
     def step_next_step(self, actions: np.ndarray) -> None:
-        """Gymnasium NEXT_STEP autoreset: envs that ended at the previous step reset instead of stepping."""
-        self._run(self.pending, actions)
+        """Gymnasium NEXT_STEP autoreset: envs that ended at the previous step reset instead of stepping.
+
+        Also fills fresh info columns, which :meth:`info_arrays` then hands out.
+        """
+        self._columns = None
+        cols = InfoColumns.empty(self.n)
+        self._run(self.pending, actions, cols)
+        self._columns = cols
         self._update_truncation()
         np.logical_or(self.b.terminated, self.truncated, out=self.pending)
 
-    def _run(self, pending: np.ndarray, actions: np.ndarray) -> None:
+    def _run(self, pending: np.ndarray, actions: np.ndarray, cols: InfoColumns) -> None:
         """The stepping loop of the current path; envs in ``pending`` start their next episode instead."""
         b = self.b
         if self.n < PARALLEL_THRESHOLD:  # serial: the compiled loop's entry point, without numba's type dispatch
             step = self._step1.get(self.full)
             if step is None:
                 step = self._step1[self.full] = _step_all[self.full].entry_point(
-                    pending, b, self.templates, self.cfg, actions
+                    pending, b, self.templates, self.cfg, actions, cols
                 )
-            bad = step(0, self.n, pending, b, self.templates, self.cfg, actions)
+            bad = step(0, self.n, pending, b, self.templates, self.cfg, actions, cols)
         else:
-            bad = _step_all[self.full](self.n, pending, b, self.templates, self.cfg, actions)
+            bad = _step_all[self.full](self.n, pending, b, self.templates, self.cfg, actions, cols)
         if bad:
             self._check_finite()
 
@@ -325,6 +347,7 @@ class Engine:
 
     def restart(self, mask: np.ndarray) -> None:
         """Go on to the next episode of every env in ``mask`` (no new seed)."""
+        self._columns = None
         self.b.episodes[mask] += 1
         _reset_all(self.n, mask, self.b, self.templates, self.cfg)
 
@@ -355,17 +378,27 @@ class Engine:
         return info
 
     def info_arrays(self) -> dict[str, np.ndarray]:
-        """Every info entry as an array over the envs (Gymnasium's vector layout, with masks)."""
-        # INFO_DTYPE is all float64: one transposed copy, then each entry is a contiguous row of it
-        rows = list(self.b.info.view(np.float64).reshape(self.n, -1).T.copy())
-        out: dict[str, Any] = dict(zip(INFO_KEYS, rows, strict=False))
-        for key in INFO_BOOL:
-            out[key] = out[key] != 0.0
-        for key in INFO_INT:
-            out[key] = out[key].astype(np.int64)
+        """Every info entry as an array over the envs (Gymnasium's vector layout, with masks).
+
+        After a NEXT_STEP step the rows are those the stepping loop wrote (:class:`InfoColumns`,
+        fresh arrays at every step); otherwise (after a reset) the records are transposed here.
+        In the closed loop at N = 1024 on 2 threads, the transposition on the main thread
+        cost about 60 us per step, the loop's column writes a few (see docs/performance.md).
+        """
+        cols = self._columns
+        if cols is None:
+            cols = self._transposed()
+        out: dict[str, Any] = {key: getattr(cols, kind)[j] for key, kind, j in _COLUMN_OF}
         out.update(self._masks)
         out["k_c"] = self._k_c_all.copy()
         return out
+
+    def _transposed(self) -> InfoColumns:
+        """The current info records as columns, transposed on the main thread."""
+        flat = self.b.info_flat.T
+        return InfoColumns(
+            flat[_REAL_AT].copy(), flat[_FLAG_AT] != 0.0, flat[_LABEL_AT].astype(np.int64),
+        )  # fmt: skip
 
 
 def _uses_chain(fault_record: np.ndarray) -> bool:

@@ -38,10 +38,10 @@ from exo_gym.references import paper_reference
 from exo_gym.rng import STEP_STREAM, mix64, uniform
 from exo_gym.scenarios import draw_random, initial_state_on_reference
 from exo_gym.sensing import delayed_command, measure
-from exo_gym.task import assess, is_terminal, reward_of, write_observation
+from exo_gym.task import INFO_BOOL, INFO_FIELDS, INFO_INT, INFO_REAL, assess, is_terminal, reward_of, write_observation
 from exo_gym.tiers import TIERS, draw_tier
 
-__all__ = ["STATE_DTYPE", "TEMPLATE_FIELDS", "Batch", "SameStep"]
+__all__ = ["STATE_DTYPE", "TEMPLATE_FIELDS", "Batch", "InfoColumns", "SameStep"]
 
 #: Per-env dynamic state: plant, valve, command buffer, sensing filters and buffers. The
 #: fields every step reads (plant state, valve, the path flag ``chain``) come first, in one
@@ -83,6 +83,35 @@ class Batch(NamedTuple):
     reward: np.ndarray  # (n,) float64
     terminated: np.ndarray  # (n,) bool
     info: np.ndarray  # (n,) INFO_DTYPE
+    info_flat: np.ndarray  # (n, len(INFO_FIELDS)) float64: the same memory as ``info`` (every field is a float64)
+
+
+class InfoColumns(NamedTuple):
+    """One step's reported info entries as rows over the envs (Gymnasium's vector layout).
+
+    The stepping loop fills it as it finishes each env, on the thread that stepped it, so
+    a vector front end hands out its rows as they are: no transposition of the records
+    on the main thread (measured in the closed loop at N = 1024: see ``info_arrays``).
+    A bundle with zero columns asks for nothing (the single env, the SB3 VecEnv).
+    """
+
+    real: np.ndarray  # (len(INFO_REAL), n) float64
+    flag: np.ndarray  # (len(INFO_BOOL), n) bool
+    label: np.ndarray  # (len(INFO_INT), n) int64
+
+    @classmethod
+    def empty(cls, n: int) -> InfoColumns:
+        """Fresh (uninitialised) columns for ``n`` envs."""
+        return cls(
+            np.empty((len(INFO_REAL), n)), np.empty((len(INFO_BOOL), n), dtype=np.bool_),
+            np.empty((len(INFO_INT), n), dtype=np.int64),
+        )  # fmt: skip
+
+
+# Where each column's entry sits in an info record (generated from the field names).
+_REAL_AT = np.array([INFO_FIELDS.index(k) for k in INFO_REAL])
+_FLAG_AT = np.array([INFO_FIELDS.index(k) for k in INFO_BOOL])
+_LABEL_AT = np.array([INFO_FIELDS.index(k) for k in INFO_INT])
 
 
 class SameStep(NamedTuple):
@@ -226,6 +255,20 @@ def _step_row(i, b, c, action, full):  # pragma: no cover - compiled
     b.terminated[i] = is_terminal(z, hit, c)
 
 
+@nb.njit(cache=True, inline="always")
+def _write_columns(i, b, cols):  # pragma: no cover - compiled
+    """Copy env i's reported info entries into column i of ``cols`` (if it has columns)."""
+    if cols.real.shape[1] == 0:
+        return
+    rec = b.info_flat[i]
+    for j in range(_REAL_AT.shape[0]):
+        cols.real[j, i] = rec[_REAL_AT[j]]
+    for j in range(_FLAG_AT.shape[0]):
+        cols.flag[j, i] = rec[_FLAG_AT[j]] != 0.0
+    for j in range(_LABEL_AT.shape[0]):
+        cols.label[j, i] = int(rec[_LABEL_AT[j]])
+
+
 # --- compiled loops -----------------------------------------------------------------------------
 # Each batch loop is a serial ``*_rows(lo, hi, ...)`` and a threaded twin that runs it on chunks.
 # The stepping loop exists twice: ``full`` (any env may be on the chain) and ``ideal`` (no env
@@ -233,7 +276,7 @@ def _step_row(i, b, c, action, full):  # pragma: no cover - compiled
 # the Gymnasium NEXT_STEP autoreset: an env with ``pending[i]`` starts its next episode
 # instead of stepping (a plain step passes no pending env).
 @nb.njit(cache=True, inline="always")
-def _step_loop(lo, hi, pending, b, tpl, c, action, full):  # pragma: no cover - compiled
+def _step_loop(lo, hi, pending, b, tpl, c, action, cols, full):  # pragma: no cover - compiled
     bad = 0
     for i in range(lo, hi):
         if pending[i]:
@@ -245,32 +288,33 @@ def _step_loop(lo, hi, pending, b, tpl, c, action, full):  # pragma: no cover - 
             _step_row(i, b, c, action, full)
             if b.info[i].nonfinite != 0.0:
                 bad += 1
+        _write_columns(i, b, cols)
     return bad
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _step_rows(lo, hi, pending, b, tpl, cfg, action):  # pragma: no cover - compiled
-    return _step_loop(lo, hi, pending, b, tpl, cfg[0], action, True)
+def _step_rows(lo, hi, pending, b, tpl, cfg, action, cols):  # pragma: no cover - compiled
+    return _step_loop(lo, hi, pending, b, tpl, cfg[0], action, cols, True)
 
 
 @nb.njit(cache=True, parallel=True, error_model="numpy")
-def _step_threaded(n, chunks, pending, b, tpl, cfg, action):  # pragma: no cover - compiled
+def _step_threaded(n, chunks, pending, b, tpl, cfg, action, cols):  # pragma: no cover - compiled
     bad = 0
     for j in nb.prange(chunks):
-        bad += _step_rows(j * n // chunks, (j + 1) * n // chunks, pending, b, tpl, cfg, action)
+        bad += _step_rows(j * n // chunks, (j + 1) * n // chunks, pending, b, tpl, cfg, action, cols)
     return bad
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _ideal_step_rows(lo, hi, pending, b, tpl, cfg, action):  # pragma: no cover - compiled
-    return _step_loop(lo, hi, pending, b, tpl, cfg[0], action, False)
+def _ideal_step_rows(lo, hi, pending, b, tpl, cfg, action, cols):  # pragma: no cover - compiled
+    return _step_loop(lo, hi, pending, b, tpl, cfg[0], action, cols, False)
 
 
 @nb.njit(cache=True, parallel=True, error_model="numpy")
-def _ideal_step_threaded(n, chunks, pending, b, tpl, cfg, action):  # pragma: no cover - compiled
+def _ideal_step_threaded(n, chunks, pending, b, tpl, cfg, action, cols):  # pragma: no cover - compiled
     bad = 0
     for j in nb.prange(chunks):
-        bad += _ideal_step_rows(j * n // chunks, (j + 1) * n // chunks, pending, b, tpl, cfg, action)
+        bad += _ideal_step_rows(j * n // chunks, (j + 1) * n // chunks, pending, b, tpl, cfg, action, cols)
     return bad
 
 

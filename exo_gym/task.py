@@ -36,7 +36,7 @@ from exo_gym.geometry import angle_of_rod, rod_kinematics
 from exo_gym.records import struct_dtype
 from exo_gym.signals import signal_derivatives
 
-__all__ = ["INFO_DTYPE", "INFO_FIELDS", "OBS_FIELDS", "reference_at", "unpack_observation"]
+__all__ = ["INFO_DTYPE", "INFO_FIELDS", "INFO_KEYS", "OBS_FIELDS", "reference_at", "unpack_observation"]
 
 #: Observation layout (float32), each entry normalised to order 1.
 OBS_FIELDS: tuple[str, ...] = (
@@ -81,6 +81,10 @@ INFO_DTYPE = struct_dtype({name: np.float64 for name in INFO_FIELDS})
 #: Info entries reported as bool, and as int (sensor-fault label bits: 1 bias, 2 drift, 4 freeze, 8 dropout).
 INFO_BOOL: tuple[str, ...] = ("constraint_violated", "hit_stop", "fault_valve_stuck")
 INFO_INT: tuple[str, ...] = ("sensor_fault_position", "sensor_fault_pressure_bore", "sensor_fault_pressure_rod")
+#: Info keys the front ends report (``nonfinite``, the last field, is the engine's own guard).
+INFO_KEYS: tuple[str, ...] = INFO_FIELDS[:-1]
+#: The reported entries that are real numbers (neither :data:`INFO_BOOL` nor :data:`INFO_INT`).
+INFO_REAL: tuple[str, ...] = tuple(k for k in INFO_KEYS if k not in INFO_BOOL and k not in INFO_INT)
 
 _BARRIER_Z2_CAP = 0.99
 _BARRIER_CAP = -math.log(1.0 - _BARRIER_Z2_CAP)

@@ -8,6 +8,7 @@ import pytest
 from engine_helpers import single_trajectory, vector_trajectory
 
 import exo_gym
+from exo_gym.engine import _COLUMN_OF
 from exo_gym.sb3 import ExoKneeSB3VecEnv
 from exo_gym.vector import ExoKneeEHAVectorEnv
 
@@ -140,7 +141,7 @@ def test_ideal_and_full_loops_agree_bit_for_bit_on_ideal_rows(scenario):
     """The ideal stepping loops are the full ones without the chain code: same bits on chain-free rows."""
     from engine_helpers import make_engine, same
 
-    from exo_gym.kernels import _step_all
+    from exo_gym.kernels import InfoColumns, _step_all
 
     n = 5
     full, ideal = make_engine(n, key=9, scenario=scenario), make_engine(n, key=9, scenario=scenario)
@@ -151,10 +152,32 @@ def test_ideal_and_full_loops_agree_bit_for_bit_on_ideal_rows(scenario):
         a = rng.uniform(-1, 1, n)
         pending[:] = k % 97 == 96  # some autoresets too
         pending[k % n] |= k % 89 == 88
-        _step_all[True](n, pending, full.b, full.templates, full.cfg, a)
-        _step_all[False](n, pending, ideal.b, ideal.templates, ideal.cfg, a)
+        cols_full, cols_ideal = InfoColumns.empty(n), InfoColumns.empty(n)
+        _step_all[True](n, pending, full.b, full.templates, full.cfg, a, cols_full)
+        _step_all[False](n, pending, ideal.b, ideal.templates, ideal.cfg, a, cols_ideal)
     for name in full.b._fields:
         assert same(getattr(full.b, name), getattr(ideal.b, name)), name
+    for name in InfoColumns._fields:
+        assert same(getattr(cols_full, name), getattr(cols_ideal, name)), name
+
+
+@pytest.mark.parametrize("scenario", ["paper", "realistic"])
+def test_info_columns_of_the_loop_are_the_transposed_records(scenario):
+    """The rows a NEXT_STEP step hands out are the info records, as the main thread would transpose them."""
+    venv = ExoKneeEHAVectorEnv(num_envs=300, scenario=scenario, max_episode_steps=40)  # above the threading threshold
+    venv.reset(seed=3)
+    e = venv._engine
+    rng = np.random.default_rng(0)
+    for _ in range(90):  # through autoresets
+        info = venv.step(rng.uniform(-1, 1, (300, 1)).astype(np.float32))[4]
+        assert e._columns is not None
+        expected = e._transposed()
+        for key, kind, j in _COLUMN_OF:
+            want = getattr(expected, kind)[j]
+            assert info[key].dtype == want.dtype and np.array_equal(info[key], want), key
+    previous = info["u"].copy()
+    venv.step(np.zeros((300, 1), dtype=np.float32))
+    assert np.array_equal(info["u"], previous), "an info array handed out must not change at the next step"
 
 
 def test_engine_takes_the_full_loops_once_an_env_is_on_the_chain():
