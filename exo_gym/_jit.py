@@ -10,8 +10,10 @@ Threads and oversubscription. On this project's 2-core reference machine the thr
 vector env steps 1024 envs about 1.8x faster than the serial one when it has the machine
 to itself, but two processes stepping at once with two spinning OpenMP threads each
 collapse to about a quarter of that. So :class:`BatchKernel` does not trust the thread
-count: it times its calls and keeps the faster variant, re-trying the other one every
-:data:`PROBE_EVERY` calls. Each variant's time is the median of its last :data:`WINDOW`
+count: it times its calls and keeps the faster variant, re-trying the other one now and
+then (a *probe*): :data:`PROBE_EVERY` calls after a switch, then at doubling intervals up
+to :data:`PROBE_MAX` while the probes confirm the choice. A probe that finds the other
+variant faster is repeated at the next call, so a change is followed within a few calls. Each variant's time is the median of its last :data:`WINDOW`
 calls, per batch size: on a shared machine single calls are sometimes several times
 slower (the process or one worker thread descheduled), and a moving average let one such
 call switch a process alone to the serial loop for hundreds of calls (measured at
@@ -34,16 +36,23 @@ caught by the engine's finite guard. Measured on the ideal step: about 15 % fast
 from __future__ import annotations
 
 import os
+import threading
 import time
 
 import numba as nb
 
-__all__ = ["PARALLEL_THRESHOLD", "BatchKernel", "get_num_threads", "set_num_threads"]
+__all__ = ["PARALLEL_THRESHOLD", "PROBE_EVERY", "PROBE_MAX", "BatchKernel", "get_num_threads", "set_num_threads"]
 
 #: Batches at least this large may use the threaded twin.
 PARALLEL_THRESHOLD = 256
-#: Every this many calls the variant not in use is timed again.
+#: Calls from a switch to the first probe of the variant not in use.
 PROBE_EVERY = 64
+#: The longest interval between probes. Each probe of the slower variant costs one slow call
+#: (at N = 1024 on 2 threads a serial step is about 2x a threaded one); at 64 calls the
+#: probes cost the closed loop 1-3 % (A/B in one process), at 1024 about 0.1 %. The price:
+#: after another process stops competing for the cores, the threaded loop may wait up to
+#: this many calls to come back.
+PROBE_MAX = 1024
 #: A variant's time per call is the median of its last this many (warm) calls.
 WINDOW = 5
 
@@ -76,11 +85,15 @@ def get_num_threads() -> int:
 class _Choice:
     """Serial or threaded for one batch size: the variant whose recent calls were faster."""
 
-    __slots__ = ("calls", "samples")
+    __slots__ = ("best", "calls", "interval", "next_probe", "probing", "samples")
 
     def __init__(self) -> None:
         self.calls = 0
         self.samples: tuple[list[float], list[float]] = ([], [])  # seconds per call: serial, threaded
+        self.best = 0  # the variant in use, once both are timed
+        self.interval = PROBE_EVERY
+        self.next_probe = PROBE_EVERY
+        self.probing = False  # the last pick was a probe
 
     def pick(self) -> int:
         """0 (serial) or 1 (threaded) for the next call."""
@@ -88,14 +101,30 @@ class _Choice:
         serial, threaded = self.samples
         if not serial or not threaded:  # first calls: compile (untimed), then time each
             return 0 if not serial else 1
-        v = 1 if _median(threaded) <= _median(serial) else 0
-        return 1 - v if self.calls % PROBE_EVERY == 0 else v
+        self.probing = self.calls >= self.next_probe
+        return 1 - self.best if self.probing else self.best
 
     def record(self, v: int, seconds: float) -> None:
         s = self.samples[v]
         s.append(seconds)
         if len(s) > WINDOW:
             del s[0]
+        serial, threaded = self.samples
+        if not serial or not threaded:
+            return
+        before = self.best
+        self.best = 1 if _median(threaded) <= _median(serial) else 0
+        if self.best != before:  # switched: probe the other variant again soon
+            self.interval = PROBE_EVERY
+            self.next_probe = self.calls + PROBE_EVERY
+        elif self.probing and v != self.best:
+            if seconds < _median(self.samples[self.best]):  # faster than the variant in use: look again at once
+                self.interval = PROBE_EVERY
+                self.next_probe = self.calls + 1
+            else:  # confirmed: back off
+                self.interval = min(2 * self.interval, PROBE_MAX)
+                self.next_probe = self.calls + self.interval
+        self.probing = False
 
 
 def _median(x: list[float]) -> float:
@@ -117,25 +146,31 @@ class BatchKernel:
         self.threaded = threaded
         self.__doc__ = rows.__doc__
         self._choices: dict[int, _Choice] = {}  # by batch size
+        self._ran = [False, False]  # whether each variant has run (compiled) in this process: its first call is not timed
+        self._threads_set = 0  # the thread count last given to numba, and from which Python thread (numba's setting is per thread)
+        self._thread = 0
 
     def __call__(self, n: int, *args):
         """Run the loop over ``n`` rows; returns what ``rows`` returns (summed over chunks)."""
-        threads = get_num_threads()
+        threads = _num_threads or get_num_threads()
         if n < PARALLEL_THRESHOLD or threads < 2:
             return self.rows(0, n, *args)
         choice = self._choices.get(n)
         if choice is None:
             choice = self._choices[n] = _Choice()
         v = choice.pick()
-        warm = len((self.threaded if v else self.rows).signatures) > 0
         t0 = time.perf_counter()
         if v:
-            nb.set_num_threads(threads)
+            if self._threads_set != threads or threading.get_ident() != self._thread:
+                nb.set_num_threads(threads)
+                self._threads_set, self._thread = threads, threading.get_ident()
             out = self.threaded(n, 4 * threads, *args)
         else:
             out = self.rows(0, n, *args)
-        if warm:
+        if self._ran[v]:
             choice.record(v, time.perf_counter() - t0)
+        else:
+            self._ran[v] = True
         return out
 
     def entry_point(self, *args):

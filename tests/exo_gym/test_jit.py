@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import numpy as np
+
 from exo_gym import _jit
-from exo_gym._jit import PROBE_EVERY, WINDOW, BatchKernel, _Choice
+from exo_gym._jit import PROBE_EVERY, PROBE_MAX, WINDOW, BatchKernel, _Choice
 
 SERIAL, THREADED = 0, 1
 
@@ -56,11 +58,30 @@ def test_a_sustained_slow_down_switches_within_a_few_calls_and_back():
     assert picks[-PROBE_EVERY + 2 :].count(THREADED) >= PROBE_EVERY - 3
 
 
-def test_the_variant_not_in_use_is_probed_every_probe_every_calls():
+def test_probes_that_confirm_the_choice_back_off_to_probe_max():
     c = _Choice()
     _warm(c, 8e-4, 4e-4)
-    picks = _run(c, 3 * PROBE_EVERY, 8e-4, 4e-4)
-    assert picks.count(SERIAL) == 3
+    picks = _run(c, 6 * PROBE_MAX, 8e-4, 4e-4)
+    probes = [k for k, v in enumerate(picks) if v == SERIAL]
+    gaps = np.diff(probes).tolist()
+    expected = []
+    gap = PROBE_EVERY
+    while gap < PROBE_MAX:
+        gap *= 2
+        expected.append(gap)
+    assert gaps[: len(expected)] == expected
+    assert set(gaps[len(expected) :]) == {PROBE_MAX}
+
+
+def test_a_probe_that_finds_the_other_variant_faster_is_repeated_until_it_switches():
+    c = _Choice()
+    _warm(c, 4e-4, 8e-4)  # serial faster (the other process holds a core)
+    _run(c, 4 * PROBE_MAX, 4e-4, 8e-4)  # probes backed off to PROBE_MAX
+    picks = _run(c, 2 * PROBE_MAX, 8e-4, 4e-4)  # the core is free: threaded now faster
+    first = picks.index(THREADED)
+    assert first < PROBE_MAX
+    assert picks[first : first + WINDOW // 2 + 1] == [THREADED] * (WINDOW // 2 + 1)  # probes at once, then switched
+    assert picks[first + WINDOW // 2 + 1 :].count(SERIAL) <= 6  # only the backing-off probes
 
 
 def test_batch_kernel_keeps_one_choice_per_batch_size(monkeypatch):
@@ -77,6 +98,7 @@ def test_batch_kernel_keeps_one_choice_per_batch_size(monkeypatch):
             return 0
 
     monkeypatch.setattr(_jit, "get_num_threads", lambda: 2)
+    monkeypatch.setattr(_jit, "_num_threads", 2)
     monkeypatch.setattr(_jit.nb, "set_num_threads", lambda n: None)
     k = BatchKernel(Fake("rows"), Fake("threaded"))
     k(1024)
