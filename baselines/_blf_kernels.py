@@ -14,7 +14,7 @@ import math
 import numba as nb
 import numpy as np
 
-from baselines._model import input_for, x3_terms
+from baselines._model import input_for, model_loads, x3_terms
 from exo_gym._jit import BatchKernel
 from exo_gym.geometry import angle_of_rod, rod_kinematics
 from exo_gym.params import MAX_INPUT_DELAY_STEPS
@@ -69,8 +69,8 @@ def _blf_reset_row(st, prm):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, inline="always")
-def _blf_row(ob, st, prm, scale, shift, plant, sig0, centres, inv_widths, out):  # pragma: no cover - compiled
-    """One control step of one env; returns the normalised action in [-1, 1]."""
+def _blf_row(ob, st, prm, scale, shift, plant, loads, centres, inv_widths, out):  # pragma: no cover - compiled
+    """One control step of one env; returns the normalised action in [-1, 1] (``loads``: :func:`model_loads`)."""
     s = prm.scale
     dt = prm.dt
     k1 = prm.k1
@@ -83,7 +83,7 @@ def _blf_row(ob, st, prm, scale, shift, plant, sig0, centres, inv_widths, out): 
     y, v, p1, p2, y_ref, dyd, ddyd, e_meas = unpack_observation(ob, scale, shift)
     if prm.state_obs > 0.0:  # filter the sensed position, estimate the velocity (_state_observer)
         y, v = _state_observer(st, prm, y, v, dt, st.init == 0.0)
-    x3_si, g3_si, g4p_si, g4n_si = x3_terms(y, v, p1, p2, plant, sig0)
+    x3_si, g3_si, g4p_si, g4n_si = x3_terms(y, v, p1, p2, plant, loads)
     if prm.limb_inertia > 0.0:  # the nominal limb's inertia reflected on the rod: m -> m + I / J(y)^2
         th = angle_of_rod(y, prm.l5, prm.l6, prm.l7, prm.offset)
         _, jac, _ = rod_kinematics(th, 1.0, 0.0, prm.l5, prm.l6, prm.l7, prm.offset)
@@ -228,10 +228,11 @@ def _chain_model(st, prm, g3, g4p, g4n, u_c, dt):  # pragma: no cover - compiled
 def _blf_rows(lo, hi, obs, state, reset, prm, scale, shift, plant, sig0, centres, inv_widths, act):  # pragma: no cover
     p = prm[0]
     scratch = np.empty(N_RBF)
+    loads = model_loads(sig0[0])
     for i in range(lo, hi):
         if reset[i]:
             _blf_reset_row(state[i], p)
-        act[i] = _blf_row(obs[i], state[i], p, scale, shift, plant[0], sig0[0], centres, inv_widths, scratch)
+        act[i] = _blf_row(obs[i], state[i], p, scale, shift, plant[0], loads, centres, inv_widths, scratch)
 
 
 @nb.njit(cache=True, parallel=True, error_model="numpy")

@@ -26,7 +26,7 @@ from exo_gym.config import EnvConfig
 from exo_gym.disturbances import SIGNAL_BANK_DTYPE
 from exo_gym.plant import derivatives, loads_at
 
-__all__ = ["ZERO_SIGNALS", "observation_affine", "x3_terms", "x3_terms_py"]
+__all__ = ["ZERO_SIGNALS", "model_loads", "observation_affine", "x3_terms", "x3_terms_py"]
 
 #: Signal bank with every signal zero: the controller's model has no fe, fh or leakage.
 ZERO_SIGNALS = np.zeros(1, dtype=SIGNAL_BANK_DTYPE)
@@ -48,15 +48,24 @@ def _x3_rate(y, v, p1, p2, u, plant, loads):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, inline="always")
-def x3_terms(y, v, p1, p2, plant, sig0):  # pragma: no cover - compiled
+def model_loads(sig0):  # pragma: no cover - compiled
+    """The model's loads (fe + fh [N], Qli, dle1, dle2 [m^3/s]): those of ``sig0`` at t = 0, with zero leakage draws.
+
+    The same for every env and step: a batch loop evaluates them once, before its rows.
+    """
+    return loads_at(sig0, 0.0, 0.0, 0.0, 0.0)
+
+
+@nb.njit(cache=True, inline="always")
+def x3_terms(y, v, p1, p2, plant, loads):  # pragma: no cover - compiled
     """(x3 [m/s^2], g3 [m/s^3], g4 for u > 0, g4 for u < 0 [m/s^3 per valve unit]).
 
-    The three rates are the plant's RHS (``exo_gym.plant.rhs``) at u = 0, 1, -1; the loads
-    of ``sig0`` do not depend on u, so they are evaluated once (the same values as three
-    ``rhs`` calls, bit for bit; measured 3-8 ns of the controller's ~60 per env).
+    The three rates are the plant's RHS (``exo_gym.plant.rhs``) at u = 0, 1, -1 with the
+    loads of :func:`model_loads`, which do not depend on u or the state: the same values
+    as three ``rhs`` calls, bit for bit. Evaluating the loads once per batch call instead
+    of once per env saved 4-5 ns of the BLF loop's ~53 per env (one thread, N = 1024).
     """
     x3 = (p1 * plant.area_bore_m2 - p2 * plant.area_rod_m2) / plant.mass_kg
-    loads = loads_at(sig0, 0.0, 0.0, 0.0, 0.0)
     f0 = _x3_rate(y, v, p1, p2, 0.0, plant, loads)
     g4_pos = _x3_rate(y, v, p1, p2, 1.0, plant, loads) - f0
     g4_neg = f0 - _x3_rate(y, v, p1, p2, -1.0, plant, loads)
@@ -65,7 +74,7 @@ def x3_terms(y, v, p1, p2, plant, sig0):  # pragma: no cover - compiled
 
 @nb.njit(cache=True)
 def _x3_terms_py(y, v, p1, p2, plant, sig0):  # pragma: no cover - compiled
-    return x3_terms(y, v, p1, p2, plant[0], sig0[0])
+    return x3_terms(y, v, p1, p2, plant[0], model_loads(sig0[0]))
 
 
 def x3_terms_py(y: float, v: float, p1: float, p2: float, plant: np.ndarray) -> tuple[float, float, float, float]:

@@ -13,17 +13,19 @@ collapse to about a quarter of that. So :class:`BatchKernel` does not trust the 
 count: it times its calls and keeps the faster variant, re-trying the other one now and
 then (a *probe*): :data:`PROBE_EVERY` calls after a switch, then at doubling intervals up
 to :data:`PROBE_MAX` while the probes confirm the choice. A probe that finds the other
-variant faster is repeated at the next call, so a change is followed within a few calls. Each variant's time is the median of its last :data:`WINDOW`
-calls, per batch size: on a shared machine single calls are sometimes several times
-slower (the process or one worker thread descheduled), and a moving average let one such
-call switch a process alone to the serial loop for hundreds of calls (measured at
-N = 1024: runs at 1.45 M env-steps/s instead of 2.1 M, in half the processes). The
-median ignores a lone slow call and follows a sustained slow-down (two processes at
-once) within a few calls. The rows of a batch are independent, so both variants give
+variant faster is repeated at the next call, so a change is followed within a few calls.
+Each variant's time is the median of its last :data:`WINDOW` calls, per batch size: on a
+shared machine single calls are sometimes several times slower (the process or one
+worker thread descheduled), and a moving average let one such call switch a process
+alone to the serial loop for hundreds of calls (measured at N = 1024: runs at 1.45 M
+env-steps/s instead of 2.1 M, in half the processes). The median ignores a lone slow
+call and follows a sustained slow-down (two processes at once) within a few calls. The rows of a batch are independent, so both variants give
 the same results bit for bit, and the choice changes only speed.
 
 Thread count: ``EXO_GYM_NUM_THREADS`` (environment) or :func:`set_num_threads`; 1
-disables the threaded twins. Batches below :data:`PARALLEL_THRESHOLD` run serially.
+disables the threaded twins. A kernel gives the count to numba (whose setting belongs to
+the calling Python thread) once per thread and count, not at every call. Batches below
+:data:`PARALLEL_THRESHOLD` run serially.
 
 Error model. The batch loops (here and in :mod:`baselines`) compile with numba's
 ``error_model="numpy"``: a float division by zero gives IEEE inf/NaN instead of raising
@@ -146,8 +148,10 @@ class BatchKernel:
         self.threaded = threaded
         self.__doc__ = rows.__doc__
         self._choices: dict[int, _Choice] = {}  # by batch size
-        self._ran = [False, False]  # whether each variant has run (compiled) in this process: its first call is not timed
-        self._threads_set = 0  # the thread count last given to numba, and from which Python thread (numba's setting is per thread)
+        # whether each variant has run (so compiled) in this process: its first call is not timed
+        self._ran = [False, False]
+        # the thread count last given to numba, and from which Python thread (numba's setting is per thread)
+        self._threads_set = 0
         self._thread = 0
 
     def __call__(self, n: int, *args):

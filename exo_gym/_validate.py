@@ -12,7 +12,10 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["as_int", "as_number", "as_range", "check_numbers", "check_range", "normalise_fields"]
+__all__ = [
+    "as_int", "as_number", "as_range", "check_numbers", "check_range", "normalise_fields", "validate_action_single",
+    "validate_actions",
+]  # fmt: skip
 
 
 def _is_real(value: Any) -> bool:
@@ -82,3 +85,30 @@ def normalise_fields(obj: Any, **values: Any) -> None:
     """Write normalised values into a frozen dataclass (from ``__post_init__``)."""
     for name, v in values.items():
         object.__setattr__(obj, name, v)
+
+
+def validate_action_single(action: Any) -> float:
+    """A single env's action as a finite float (fast path for float arrays of shape (1,)), else ``ValueError``."""
+    if type(action) is np.ndarray and action.shape == (1,) and action.dtype.kind == "f":
+        v = float(action[0])
+        if math.isfinite(v):
+            return v
+    return float(validate_actions(action, 1, single=True)[0])
+
+
+def validate_actions(action: Any, n: int, *, single: bool = False) -> np.ndarray:
+    """Return actions as a finite (n,) float64 array or raise ``ValueError``.
+
+    A single env takes shape (1,); a batch of ``n`` takes (n, 1) or (n,). Only real
+    numbers are actions: complex, string, bool and object arrays are refused.
+    """
+    a = np.asarray(action)
+    if a.dtype.kind not in "fiu":
+        raise ValueError(f"action must be a real numeric array, got dtype {a.dtype} ({np.asarray(action).tolist()!r})")
+    a = a.astype(np.float64, copy=False)
+    shapes = ((1,),) if single else ((n, 1), (n,))
+    if a.shape not in shapes:
+        raise ValueError(f"action must have shape {' or '.join(map(str, shapes))}, got {a.shape}")
+    if not np.isfinite(a).all():
+        raise ValueError(f"action must be finite (no NaN or inf), got {a.tolist()!r}")
+    return np.ascontiguousarray(a.reshape(n))  # C-contiguous: the type the compiled entry points take

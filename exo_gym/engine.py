@@ -19,7 +19,6 @@ exactly, autoresets included.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -27,17 +26,18 @@ import numpy as np
 from gymnasium.utils import seeding
 
 from exo_gym._jit import PARALLEL_THRESHOLD
+from exo_gym._validate import validate_action_single, validate_actions
 from exo_gym.config import EnvConfig
 from exo_gym.disturbances import DISTURBANCE_NAMES
 from exo_gym.faults import FaultSchedule
 from exo_gym.kernels import (
+    _FLAG_AT,
+    _LABEL_AT,
+    _REAL_AT,
     STATE_DTYPE,
     Batch,
     InfoColumns,
     SameStep,
-    _FLAG_AT,
-    _LABEL_AT,
-    _REAL_AT,
     _init_rows,
     _observe_rows,
     _paper_templates,
@@ -48,7 +48,7 @@ from exo_gym.params import ActuationParams, LimbParams, PlantParams, SensingPara
 from exo_gym.signals import Signal
 from exo_gym.task import INFO_BOOL, INFO_DTYPE, INFO_FIELDS, INFO_INT, INFO_KEYS, INFO_REAL, N_OBS
 
-__all__ = ["STATE_DTYPE", "Batch", "Engine", "RESET_OPTIONS"]
+__all__ = ["STATE_DTYPE", "Batch", "Engine", "RESET_OPTIONS", "validate_action_single", "validate_actions"]
 
 #: Keys accepted by ``reset(options=...)``.
 RESET_OPTIONS: tuple[str, ...] = (
@@ -76,33 +76,6 @@ _COLUMN_OF: tuple[tuple[str, str, int], ...] = tuple(
 
 def _seed_rng(seed: Any) -> np.random.Generator:
     return seeding.np_random(seed)[0]
-
-
-def validate_action_single(action: Any) -> float:
-    """A single env's action as a finite float (fast path for float arrays of shape (1,)), else ``ValueError``."""
-    if type(action) is np.ndarray and action.shape == (1,) and action.dtype.kind == "f":
-        v = float(action[0])
-        if math.isfinite(v):
-            return v
-    return float(validate_actions(action, 1, single=True)[0])
-
-
-def validate_actions(action: Any, n: int, *, single: bool = False) -> np.ndarray:
-    """Return actions as a finite (n,) float64 array or raise ``ValueError``.
-
-    A single env takes shape (1,); a batch of ``n`` takes (n, 1) or (n,). Only real
-    numbers are actions: complex, string, bool and object arrays are refused.
-    """
-    a = np.asarray(action)
-    if a.dtype.kind not in "fiu":
-        raise ValueError(f"action must be a real numeric array, got dtype {a.dtype} ({np.asarray(action).tolist()!r})")
-    a = a.astype(np.float64, copy=False)
-    shapes = ((1,),) if single else ((n, 1), (n,))
-    if a.shape not in shapes:
-        raise ValueError(f"action must have shape {' or '.join(map(str, shapes))}, got {a.shape}")
-    if not np.isfinite(a).all():
-        raise ValueError(f"action must be finite (no NaN or inf), got {a.tolist()!r}")
-    return np.ascontiguousarray(a.reshape(n))  # C-contiguous: the type the compiled entry points take
 
 
 class Engine:
@@ -383,7 +356,7 @@ class Engine:
         After a NEXT_STEP step the rows are those the stepping loop wrote (:class:`InfoColumns`,
         fresh arrays at every step); otherwise (after a reset) the records are transposed here.
         In the closed loop at N = 1024 on 2 threads, the transposition on the main thread
-        cost about 60 us per step, the loop's column writes a few (see docs/performance.md).
+        was 6.5-8 % of the step (A/B in one process; README, "Throughput").
         """
         cols = self._columns
         if cols is None:
