@@ -1,0 +1,37 @@
+"""The benchmark scripts' own logic (their figures are measured by running them, not here)."""
+
+from __future__ import annotations
+
+import importlib.util
+import random
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _load(name: str):
+    spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_compare_rejects_a_folder_that_is_not_a_checkout(tmp_path):
+    res = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "compare.py"), "--against", str(tmp_path)],
+        capture_output=True, text=True,
+    )  # fmt: skip
+    assert res.returncode == 2
+    assert "--against must be a checkout of exo-gym" in res.stderr
+    assert "Traceback" not in res.stderr
+
+
+def test_compare_interval_holds_the_paired_median():
+    compare = _load("compare")
+    rng = random.Random(1)
+    assert compare._median_ci([1.0] * 9, rng) == (1.0, 1.0, 1.0)
+    x = [0.9, 0.95, 1.0, 1.02, 1.05, 1.1, 0.97, 1.01]
+    med, lo, hi = compare._median_ci(x, rng)
+    assert lo <= med <= hi and min(x) <= lo and hi <= max(x)
