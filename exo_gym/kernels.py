@@ -89,9 +89,10 @@ class Batch(NamedTuple):
 class InfoColumns(NamedTuple):
     """One step's reported info entries as rows over the envs (Gymnasium's vector layout).
 
-    The stepping loop fills it as it finishes each env, on the thread that stepped it, so
-    a vector front end hands out its rows as they are: no transposition of the records
-    on the main thread (measured in the closed loop at N = 1024: see ``info_arrays``).
+    The stepping loop fills it block by block (:func:`_write_columns`), on the thread that
+    stepped the block, so a vector front end hands out its rows as they are: no
+    transposition of the records on the main thread (measured in the closed loop at
+    N = 1024: see ``Engine.info_arrays``).
     A bundle with zero columns asks for nothing (the single env, the SB3 VecEnv).
     """
 
