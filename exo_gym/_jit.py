@@ -27,6 +27,11 @@ disables the threaded twins. A kernel gives the count to numba (whose setting be
 the calling Python thread) once per thread and count, not at every call. Batches below
 :data:`PARALLEL_THRESHOLD` run serially.
 
+Dispatch. numba's dispatcher resolves the type of every argument at every call. The engine
+passes the same arrays at every step, so it binds each loop once (:meth:`BatchKernel.bind`)
+and calls the compiled entry points directly: at N = 1024 on two threads this took 10 us,
+1.7 % of the bare step, off every call (measured in one process, alternating blocks).
+
 Error model. The batch loops (here and in :mod:`baselines`) compile with numba's
 ``error_model="numpy"``: a float division by zero gives IEEE inf/NaN instead of raising
 ``ZeroDivisionError``, which removes a test and a branch from every division of the
@@ -43,7 +48,15 @@ import time
 
 import numba as nb
 
-__all__ = ["PARALLEL_THRESHOLD", "PROBE_EVERY", "PROBE_MAX", "BatchKernel", "get_num_threads", "set_num_threads"]
+__all__ = [
+    "PARALLEL_THRESHOLD",
+    "PROBE_EVERY",
+    "PROBE_MAX",
+    "BatchKernel",
+    "BoundKernel",
+    "get_num_threads",
+    "set_num_threads",
+]
 
 #: Batches at least this large may use the threaded twin.
 PARALLEL_THRESHOLD = 256
@@ -156,9 +169,14 @@ class BatchKernel:
 
     def __call__(self, n: int, *args):
         """Run the loop over ``n`` rows; returns what ``rows`` returns (summed over chunks)."""
+        return self._run(n, args, self.rows, self.threaded)
+
+    def _run(self, n: int, args: tuple, rows, threaded):
+        if n < PARALLEL_THRESHOLD:
+            return rows(0, n, *args)
         threads = _num_threads or get_num_threads()
-        if n < PARALLEL_THRESHOLD or threads < 2:
-            return self.rows(0, n, *args)
+        if threads < 2:
+            return rows(0, n, *args)
         choice = self._choices.get(n)
         if choice is None:
             choice = self._choices[n] = _Choice()
@@ -168,21 +186,54 @@ class BatchKernel:
             if self._threads_set != threads or threading.get_ident() != self._thread:
                 nb.set_num_threads(threads)
                 self._threads_set, self._thread = threads, threading.get_ident()
-            out = self.threaded(n, 4 * threads, *args)
+            out = threaded(n, 4 * threads, *args)
         else:
-            out = self.rows(0, n, *args)
+            out = rows(0, n, *args)
         if self._ran[v]:
             choice.record(v, time.perf_counter() - t0)
         else:
             self._ran[v] = True
         return out
 
-    def entry_point(self, *args):
-        """The compiled serial ``rows`` for these argument types, callable without numba's type dispatch.
+    def bind(self, *args) -> BoundKernel:
+        """This loop for the argument types of ``args``, called without numba's type dispatch.
 
-        For a front end that calls the loop with the same arrays at every step (the
-        single env): numba's dispatch on a bundle of many arrays costs as much as the
-        step itself.
+        For a front end that calls the loop with arguments of the same types at every
+        step (the engine: its own arrays). numba's dispatch resolves the types of every
+        argument at every call: on the engine's bundle of records it costs about as much
+        as a single env's step, and 10 us per call of the threaded loop at N = 1024
+        (1.7 % of the step; measured in one process, alternating blocks).
         """
-        self.rows(0, 0, *args)  # compiles (or loads) the overload for these types
-        return self.rows.overloads[tuple(nb.typeof(a) for a in (0, 0, *args))].entry_point
+        return BoundKernel(self, args)
+
+
+def _entry_point(dispatcher, args: tuple):
+    """The compiled overload of ``dispatcher`` for the types of ``args`` (which it compiles or loads)."""
+    dispatcher(*args)
+    return dispatcher.overloads[tuple(nb.typeof(a) for a in args)].entry_point
+
+
+class BoundKernel:
+    """A :class:`BatchKernel` fixed to one tuple of argument types (see :meth:`BatchKernel.bind`).
+
+    Call it as ``bound(n, *args)`` with arguments of exactly the types it was bound
+    with: the entry points do not check them. The serial entry point is resolved at
+    once; the threaded one at its first use (a process that never steps a batch of
+    :data:`PARALLEL_THRESHOLD` envs never compiles it).
+    """
+
+    __slots__ = ("_rows", "_threaded", "kernel")
+
+    def __init__(self, kernel: BatchKernel, args: tuple) -> None:
+        self.kernel = kernel
+        self._rows = _entry_point(kernel.rows, (0, 0, *args))
+        self._threaded = self._first_threaded
+
+    def _first_threaded(self, n: int, chunks: int, *args):
+        out = self.kernel.threaded(n, chunks, *args)
+        self._threaded = self.kernel.threaded.overloads[tuple(nb.typeof(a) for a in (n, chunks, *args))].entry_point
+        return out
+
+    def __call__(self, n: int, *args):
+        """Run the loop over ``n`` rows (see :meth:`BatchKernel.__call__`)."""
+        return self.kernel._run(n, args, self._rows, self._threaded)

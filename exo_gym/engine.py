@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 from gymnasium.utils import seeding
 
-from exo_gym._jit import PARALLEL_THRESHOLD
+from exo_gym._jit import BoundKernel
 from exo_gym._validate import validate_action_single, validate_actions
 from exo_gym.config import EnvConfig
 from exo_gym.disturbances import DISTURBANCE_NAMES
@@ -121,8 +121,8 @@ class Engine:
         self.all = np.ones(n, dtype=bool)
         self._obs_bounds = config.observation_bounds()
         self._k_c = config.k_c_m
-        self._action1 = np.zeros(1)
-        self._step1: dict[bool, Any] = {}  # the serial loops' entry points, by path (full or ideal)
+        self._actions = np.zeros(n)  # the actions of a step, in the engine's own array (the bound loops' type)
+        self._steps: dict[bool, BoundKernel] = {}  # the stepping loops bound to this engine's arrays, by path
         self._none_pending = np.zeros(n, dtype=bool)
         self._no_columns = InfoColumns.empty(0)
         #: The info columns of the last NEXT_STEP step (fresh arrays each step), until anything else changes the envs.
@@ -265,12 +265,13 @@ class Engine:
     def step(self, actions: np.ndarray) -> None:
         """Step every env once (no autoreset); ``actions`` (n,) finite."""
         self._columns = None
-        self._run(self._none_pending, np.ascontiguousarray(actions, dtype=np.float64), self._no_columns)
+        self._actions[:] = actions
+        self._run(self._none_pending, self._no_columns)
 
     def step_one(self, action: float) -> None:
         """:meth:`step` for a batch of one (the single env's hot path)."""
-        self._action1[0] = action
-        self._run(self._none_pending, self._action1, self._no_columns)
+        self._actions[0] = action
+        self._run(self._none_pending, self._no_columns)
 
     def step_next_step(self, actions: np.ndarray) -> None:
         """Gymnasium NEXT_STEP autoreset: envs that ended at the previous step reset instead of stepping.
@@ -279,24 +280,20 @@ class Engine:
         """
         self._columns = None
         cols = InfoColumns.empty(self.n)
-        self._run(self.pending, actions, cols)
+        self._actions[:] = actions
+        self._run(self.pending, cols)
         self._columns = cols
         self._update_truncation()
         np.logical_or(self.b.terminated, self.truncated, out=self.pending)
 
-    def _run(self, pending: np.ndarray, actions: np.ndarray, cols: InfoColumns) -> None:
-        """The stepping loop of the current path; envs in ``pending`` start their next episode instead."""
-        b = self.b
-        if self.n < PARALLEL_THRESHOLD:  # serial: the compiled loop's entry point, without numba's type dispatch
-            step = self._step1.get(self.full)
-            if step is None:
-                step = self._step1[self.full] = _step_all[self.full].entry_point(
-                    pending, b, self.templates, self.cfg, actions, cols
-                )
-            bad = step(0, self.n, pending, b, self.templates, self.cfg, actions, cols)
-        else:
-            bad = _step_all[self.full](self.n, pending, b, self.templates, self.cfg, actions, cols)
-        if bad:
+    def _run(self, pending: np.ndarray, cols: InfoColumns) -> None:
+        """The stepping loop of the current path on ``self._actions``; envs in ``pending`` start their next episode instead."""
+        step = self._steps.get(self.full)
+        if step is None:  # bound once per path: the arguments below are always of the same types
+            step = self._steps[self.full] = _step_all[self.full].bind(
+                pending, self.b, self.templates, self.cfg, self._actions, cols
+            )
+        if step(self.n, pending, self.b, self.templates, self.cfg, self._actions, cols):
             self._check_finite()
 
     def step_same_step(self, actions: np.ndarray, keep_info: bool = False) -> SameStep:

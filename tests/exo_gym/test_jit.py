@@ -106,3 +106,40 @@ def test_batch_kernel_keeps_one_choice_per_batch_size(monkeypatch):
     assert set(k._choices) == {1024, 4096}
     k(64)  # below the threshold: always serial, no choice kept
     assert 64 not in k._choices and calls[-1] == ("rows", 64)
+
+
+# --- BoundKernel: the same loop without numba's type dispatch ------------------------------------
+import numba as nb  # noqa: E402
+
+
+@nb.njit
+def _double_rows(lo, hi, x, out):  # pragma: no cover - compiled
+    for i in range(lo, hi):
+        out[i] = 2.0 * x[i]
+    return hi - lo
+
+
+@nb.njit(parallel=True)
+def _double_threaded(n, chunks, x, out):  # pragma: no cover - compiled
+    done = 0
+    for j in nb.prange(chunks):
+        done += _double_rows(j * n // chunks, (j + 1) * n // chunks, x, out)
+    return done
+
+
+def test_bound_kernel_compiles_the_threaded_twin_only_when_it_first_runs(monkeypatch):
+    k = BatchKernel(_double_rows, _double_threaded)
+    x = np.arange(8.0)
+    out = np.zeros(8)
+    bound = k.bind(x, out)
+    assert len(_double_rows.overloads) == 1 and len(_double_threaded.overloads) == 0
+    assert bound(8, x, out) == 8 and np.array_equal(out, 2.0 * x)  # below the threshold: serial
+    assert len(_double_threaded.overloads) == 0
+    monkeypatch.setattr(_jit, "_num_threads", 2)
+    n = _jit.PARALLEL_THRESHOLD
+    x, out = np.arange(float(n)), np.zeros(n)
+    for _ in range(4):  # the first calls time each variant, so the threaded twin runs (and compiles) among them
+        out[:] = 0.0
+        assert bound(n, x, out) == n and np.array_equal(out, 2.0 * x)
+    assert len(_double_threaded.overloads) == 1
+    assert bound._threaded == _double_threaded.overloads[next(iter(_double_threaded.overloads))].entry_point
