@@ -208,8 +208,7 @@ class BatchKernel:
 
 
 def _entry_point(dispatcher, args: tuple):
-    """The compiled overload of ``dispatcher`` for the types of ``args`` (which it compiles or loads)."""
-    dispatcher(*args)
+    """The compiled overload of ``dispatcher`` for the types of ``args`` (compiled or loaded by a call before)."""
     return dispatcher.overloads[tuple(nb.typeof(a) for a in args)].entry_point
 
 
@@ -226,12 +225,13 @@ class BoundKernel:
 
     def __init__(self, kernel: BatchKernel, args: tuple) -> None:
         self.kernel = kernel
+        kernel.rows(0, 0, *args)  # compiles (or loads) the serial overload for these types
         self._rows = _entry_point(kernel.rows, (0, 0, *args))
         self._threaded = self._first_threaded
 
     def _first_threaded(self, n: int, chunks: int, *args):
         out = self.kernel.threaded(n, chunks, *args)
-        self._threaded = self.kernel.threaded.overloads[tuple(nb.typeof(a) for a in (n, chunks, *args))].entry_point
+        self._threaded = _entry_point(self.kernel.threaded, (n, chunks, *args))
         return out
 
     def __call__(self, n: int, *args):
