@@ -82,7 +82,10 @@ def test_a_killed_worker_leaves_a_failed_retried_trial_and_the_other_goes_on(tmp
     storage = f"sqlite:///{tmp_path}/study.db"
     env = {"EXO_GYM_HEARTBEAT": "1"}
     victim = popen_train(_optimize_args(tmp_path, "sac", storage, n_trials=5, budget=2000), tmp_path, env)
-    other = popen_train(_optimize_args(tmp_path, "sac", storage, 3, 300, seed=100001), tmp_path, env)
+    # the other worker detects the stale trial when it starts its next one, so its trials must outlast
+    # the heartbeat grace period (2 s); with 300 steps one fresh-clone CI run ended with no failed trial,
+    # probably because all three fitted within it
+    other = popen_train(_optimize_args(tmp_path, "sac", storage, 3, 1500, seed=100001), tmp_path, env)
     study, deadline = None, time.time() + 240
     while time.time() < deadline:  # wait until both workers run a trial
         time.sleep(0.5)
