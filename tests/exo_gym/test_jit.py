@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numba as nb
 import numpy as np
 
 from exo_gym import _jit
@@ -109,9 +110,6 @@ def test_batch_kernel_keeps_one_choice_per_batch_size(monkeypatch):
 
 
 # --- BoundKernel: the same loop without numba's type dispatch ------------------------------------
-import numba as nb  # noqa: E402
-
-
 @nb.njit
 def _double_rows(lo, hi, x, out):  # pragma: no cover - compiled
     for i in range(lo, hi):
