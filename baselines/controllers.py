@@ -131,7 +131,8 @@ def _blf_chain(env: Any, **kw: Any) -> BLFController:
     return BLFController(env, **{**FTC_OPTIONS, **nominal_chain(config), **gains, "name": "blf-chain", **kw})
 
 
-#: Name -> factory(env, **overrides). Extend with :func:`register_controller`.
+#: Name -> factory(env, **overrides). Other policies join the CLI and evaluation through
+#: :func:`baselines.policies.register_policy`.
 CONTROLLER_FACTORIES: dict[str, Callable[..., BatchController]] = {
     "blf-ftc-paper": lambda env, **kw: BLFController(env, **{**PAPER_OPTIONS, "name": "blf-ftc-paper", **kw}),
     "blf-ftc": lambda env, **kw: BLFController(env, **{**FTC_OPTIONS, "name": "blf-ftc", **kw}),

@@ -1,4 +1,4 @@
-"""PNG figures of the paper scenario, matching Song & Yang (2023) Figs. 3-8 (matplotlib Agg)."""
+"""PNG figures (matplotlib Agg): the paper scenario as Song & Yang (2023) Figs. 3-8, and the benchmark's bars and fault panels."""
 
 from __future__ import annotations
 

@@ -135,13 +135,18 @@ class ExoKneeEHAEnv(ConfigView, gym.Env[np.ndarray, np.ndarray]):
     nominal values), ``geometry``, ``random_config``
     (:class:`~exo_gym.scenarios.RandomScenarioConfig`), ``control_period_s`` (5e-4),
     ``n_substeps`` (2), ``k_c_m`` (5e-4), ``u_max`` (800), ``termination_multiple``
-    (10), ``reward_weights``, ``delta_max`` (10), ``render_mode``.
+    (10), ``reward_weights``, ``delta_max`` (10), ``tier_config``
+    (:class:`~exo_gym.scenarios.TierConfig`, the ranges of a tier), the observation scales
+    ``velocity_scale_m_s`` (0.5), ``pressure_scale_pa`` (1e7) and ``accel_scale_m_s2`` (5),
+    ``render_mode``.
 
     ``reset(options=...)`` accepts :data:`RESET_OPTIONS`: ``faults``
     (:class:`~exo_gym.faults.FaultSchedule`), ``plant`` (true plant of this episode),
     ``reference`` (a :class:`~exo_gym.signals.Signal` in rad), ``disturbances`` (a
     mapping from names in :data:`exo_gym.disturbances.DISTURBANCE_NAMES` to signals),
-    ``initial_state``.
+    ``initial_state``, and on the tiers' chain ``actuation``, ``sensing`` and ``limb``
+    (:class:`~exo_gym.params.ActuationParams`, :class:`~exo_gym.params.SensingParams`,
+    :class:`~exo_gym.params.LimbParams`).
 
     ## Version History
 

@@ -132,7 +132,8 @@ class PlantParams:
     """Pressure-driven internal leakage Cli*(P1 - P2) on top of the paper's Qli(t).
     Zero in the paper; randomised in the ``random`` scenario."""
     initial_pressure_rod_pa: float = 2e6
-    """Rod-chamber pressure P2 at reset; P1 is set so that x3 = 0 (paper: x3(0) = 0)."""
+    """Rod-chamber pressure P2 at reset; P1 is set by force balance with the loads at t = 0
+    (items S1 and P2 of ``docs/deviations.md``; the paper gives x3(0) = 0)."""
     valve_model: str = field(default="velocity_sign", metadata={"choices": VALVE_MODELS})
     """Flow law: ``velocity_sign`` is paper Eq. (3) (gain switches with sign of dy/dt);
     ``input_sign`` switches with the sign of u (common in the EHA literature)."""

@@ -51,7 +51,7 @@ OBS_FIELDS: tuple[str, ...] = (
 )
 N_OBS = len(OBS_FIELDS)
 
-#: Per-step diagnostics, SI, true values (not what the sensors say), in this order.
+#: Per-step diagnostics, SI, true values (not what the sensors say) except ``y_p_measured``, in this order.
 INFO_FIELDS: tuple[str, ...] = (
     "t",
     "y_p",

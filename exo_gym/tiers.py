@@ -36,7 +36,7 @@ class TierConfig:
     """
 
     valve_tau_s: tuple[float, float] = (0.6e-3, 2.5e-3)
-    """Spool lag time constant [s] (servo valves of 64-250 Hz, tau = 1 / (2 pi f_90))."""
+    """Spool lag time constant [s] (servo valves of about 64-265 Hz, tau = 1 / (2 pi f_90))."""
     valve_rate_limit_fs_per_s: tuple[float, float] = (0.0, 0.0)
     """Spool slew limit [full scales/s]; (0, 0): no limit."""
     valve_deadband_frac: tuple[float, float] = (0.0, 0.005)
