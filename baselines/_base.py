@@ -119,6 +119,23 @@ class BatchController:
         act = self._act.astype(np.float32)
         return (act if single else act.reshape(n, 1)), state
 
+    def predict_rows(self, observation: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """:meth:`predict` on a batch (N, 8) that advances only the envs in ``rows`` ((N,) bool).
+
+        The internal state of every other env is left as it was, so their actions in the
+        result mean nothing. Used to read the base action of an episode's last observation
+        (:class:`exo_gym.residual.ResidualHold`) without a second tick for the others.
+        """
+        rows = np.asarray(rows, dtype=np.bool_).reshape(-1)
+        keep = ~rows
+        if self._state.shape[0] != rows.shape[0] or not keep.any():
+            return self.predict(observation)[0]
+        state, reset = self._state[keep].copy(), self._reset[keep].copy()
+        act = self.predict(observation)[0]
+        self._state[keep] = state
+        self._reset[keep] = reset
+        return act
+
     def reset(self, n_envs: int | None = None) -> None:
         """Reset the internal state of all envs (optionally for a new batch size)."""
         if n_envs is not None:

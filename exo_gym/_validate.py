@@ -54,6 +54,15 @@ def as_int(name: str, value: Any, lo: int, hi: int) -> int:
     return int(value)
 
 
+def as_seed(value: Any, name: str = "seed") -> int | None:
+    """A seed: ``None`` or an integer >= 0 (Python or numpy), returned as a Python int."""
+    if value is None:
+        return None
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < 0:
+        raise ValueError(f"{name} must be an integer >= 0 or None, got {name}={value!r}")
+    return int(value)
+
+
 def as_range(name: str, value: Any, lo: float = -math.inf, hi: float = math.inf) -> tuple[float, float]:
     """A ``(low, high)`` pair of finite numbers within ``[lo, hi]``, low <= high."""
     if not (isinstance(value, (tuple, list)) and len(value) == 2 and all(_is_real(v) for v in value)):

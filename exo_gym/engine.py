@@ -26,10 +26,8 @@ import numpy as np
 from gymnasium.utils import seeding
 
 from exo_gym._jit import BoundKernel
-from exo_gym._validate import validate_action_single, validate_actions
+from exo_gym._validate import as_seed, validate_action_single, validate_actions
 from exo_gym.config import EnvConfig
-from exo_gym.disturbances import DISTURBANCE_NAMES
-from exo_gym.faults import FaultSchedule
 from exo_gym.kernels import (
     _FLAG_AT,
     _LABEL_AT,
@@ -44,23 +42,11 @@ from exo_gym.kernels import (
     _reset_all,
     _step_all,
 )
-from exo_gym.params import ActuationParams, LimbParams, PlantParams, SensingParams
-from exo_gym.signals import Signal
+from exo_gym.options import RESET_OPTIONS, prepare_options
 from exo_gym.task import INFO_BOOL, INFO_DTYPE, INFO_FIELDS, INFO_INT, INFO_KEYS, INFO_REAL, N_OBS
 
 __all__ = ["STATE_DTYPE", "Batch", "Engine", "RESET_OPTIONS", "validate_action_single", "validate_actions"]
 
-#: Keys accepted by ``reset(options=...)``.
-RESET_OPTIONS: tuple[str, ...] = (
-    "faults",
-    "plant",
-    "reference",
-    "disturbances",
-    "initial_state",
-    "actuation",
-    "sensing",
-    "limb",
-)
 # the kernels and info_arrays view the info records as a float64 matrix: every field is one float64
 assert INFO_DTYPE.itemsize == 8 * len(INFO_DTYPE.names)
 assert all(INFO_DTYPE[name] == np.float64 for name in INFO_DTYPE.names)
@@ -118,8 +104,7 @@ class Engine:
         self.started = np.zeros(n, dtype=bool)
         self.pending = np.zeros(n, dtype=bool)
         self.truncated = np.zeros(n, dtype=bool)
-        self.all = np.ones(n, dtype=bool)
-        self._obs_bounds = config.observation_bounds()
+        self._all = np.ones(n, dtype=bool)  # the default mask; never handed out
         self._k_c = config.k_c_m
         self._actions = np.zeros(n)  # the actions of a step, in the engine's own array (the bound loops' type)
         self._steps: dict[bool, BoundKernel] = {}  # the stepping loops bound to this engine's arrays, by path
@@ -131,8 +116,12 @@ class Engine:
         #: full stepping loops over the ideal ones. Set at every reset; an autoreset can
         #: only set ``chain`` to the configuration's ``tier_draw``, which this includes.
         self.full = bool(self.cfg[0]["tier_draw"] != 0.0)
-        self._masks = {"_" + key: self.all for key in (*INFO_KEYS, "k_c")}
+        self._mask_keys = tuple("_" + key for key in (*INFO_KEYS, "k_c"))
         self._k_c_all = np.full(n, config.k_c_m)
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickle without the bound loops (compiled entry points); they are bound again at the next step."""
+        return {**self.__dict__, "_steps": {}}
 
     # -- episodes ---------------------------------------------------------------------------------
     def reset(
@@ -150,11 +139,12 @@ class Engine:
         :meth:`prepare` (the same for every env in the mask): a front end prepares them
         before it seeds, so a reset that raises changes nothing.
         """
-        mask = self.all if mask is None else mask
+        mask = self._all if mask is None else mask
         b = self.b
+        rows = np.flatnonzero(mask)
+        seeds = [as_seed(seeds[i], f"seeds[{i}]") for i in rows]  # all checked before anything is written
         self._columns = None
-        for i in np.flatnonzero(mask):
-            s = seeds[i]
+        for i, s in zip(rows, seeds, strict=True):
             if s is not None or not self.started[i]:
                 gen = _seed_rng(s) if s is not None else rng
                 b.base_keys[i] = np.uint64(gen.integers(0, 2**63, dtype=np.int64))
@@ -169,68 +159,8 @@ class Engine:
         self.pending[mask] = False
 
     def prepare(self, options: Mapping[str, Any] | None) -> list[tuple[str, Any]]:
-        """Check every reset option and pack it; write nothing."""
-        if options is None:
-            return []
-        if not isinstance(options, Mapping):
-            raise ValueError(f"options must be a dict, got options={options!r}")
-        unknown = set(options) - set(RESET_OPTIONS)
-        if unknown:
-            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; valid keys are {list(RESET_OPTIONS)}")
-        pins: list[tuple[str, Any]] = []
-        for name, cls in (
-            ("plant", PlantParams),
-            ("faults", FaultSchedule),
-            ("actuation", ActuationParams),
-            ("sensing", SensingParams),
-            ("limb", LimbParams),
-        ):
-            if name in options:
-                v = options[name]
-                if not isinstance(v, cls):
-                    raise TypeError(f"options['{name}'] must be a {cls.__name__}, got {type(v).__name__}")
-                if name == "plant":
-                    nominal = self.config.plant
-                    if (v.stroke_min_m, v.stroke_max_m) != (nominal.stroke_min_m, nominal.stroke_max_m):
-                        raise ValueError(
-                            "options['plant'] must keep the env's stroke (the observation is scaled to it)"
-                        )
-                pins.append((name, v.to_record()))
-        if "reference" in options:
-            ref = options["reference"]
-            if not isinstance(ref, Signal):
-                raise TypeError(f"options['reference'] must be a Signal (knee angle in rad), got {type(ref).__name__}")
-            _check_reference(ref, self.config)
-            pins.append(("reference", ref.to_row()))
-        if "disturbances" in options:
-            dist = options["disturbances"]
-            if not isinstance(dist, Mapping) or set(dist) - set(DISTURBANCE_NAMES):
-                raise ValueError(f"options['disturbances'] must map names among {list(DISTURBANCE_NAMES)} to Signals")
-            for name, s in dist.items():
-                if not isinstance(s, Signal):
-                    raise TypeError(f"options['disturbances'][{name!r}] must be a Signal, got {type(s).__name__}")
-                pins.append((name, s.to_row()))
-        if "initial_state" in options:
-            x0 = options["initial_state"]
-            try:
-                x0 = np.asarray(x0, dtype=np.float64)
-            except (TypeError, ValueError):
-                raise ValueError(
-                    f"options['initial_state'] must be 4 finite numbers (y [m], dy/dt [m/s], P1 [Pa], P2 [Pa]), "
-                    f"got initial_state={options['initial_state']!r}"
-                ) from None
-            p = self.config.plant
-            if x0.shape != (4,) or not np.isfinite(x0).all():
-                raise ValueError(
-                    "options['initial_state'] must be 4 finite numbers (y [m], dy/dt [m/s], P1 [Pa], P2 [Pa]), "
-                    f"got initial_state={options['initial_state']!r}"
-                )
-            if not (p.stroke_min_m <= x0[0] <= p.stroke_max_m) or x0[2] < 0 or x0[3] < 0:
-                raise ValueError(
-                    f"options['initial_state'] must have y in [{p.stroke_min_m}, {p.stroke_max_m}] m and pressures >= 0"
-                )
-            pins.append(("initial_state", x0))
-        return pins
+        """Check every reset option and pack it; write nothing (:func:`exo_gym.options.prepare_options`)."""
+        return prepare_options(options, self.config)
 
     def _apply_options(self, pins: list[tuple[str, Any]], mask: np.ndarray) -> None:
         b = self.b
@@ -359,7 +289,8 @@ class Engine:
         if cols is None:
             cols = self._transposed()
         out: dict[str, Any] = {key: getattr(cols, kind)[j] for key, kind, j in _COLUMN_OF}
-        out.update(self._masks)
+        # fresh masks at every call, one array per key as Gymnasium's vector envs give them
+        out.update(zip(self._mask_keys, np.ones((len(self._mask_keys), self.n), dtype=bool), strict=True))
         out["k_c"] = self._k_c_all.copy()
         return out
 
@@ -374,22 +305,3 @@ class Engine:
 def _uses_chain(fault_record: np.ndarray) -> bool:
     """Whether a fault record holds any fault beyond the paper's h and delta (needs the chain path)."""
     return any(np.isfinite(fault_record[k][:, 0]).any() for k in fault_record.dtype.names[2:])
-
-
-def _check_reference(ref: Signal, config: EnvConfig) -> None:
-    """A reference must stay strictly inside the stroke (checked on a fine grid over 20 s)."""
-    from exo_gym.geometry import rod_from_angle
-
-    t = np.linspace(0.0, 20.0, 20001)
-    theta = ref(t)
-    lo, hi = np.radians(55.0), np.radians(130.0)
-    p = config.plant
-    try:
-        y = rod_from_angle(theta, config.geometry)
-    except ValueError as exc:
-        raise ValueError(f"options['reference'] leaves the linkage's valid range: {exc}") from None
-    if theta.min() < lo or theta.max() > hi or y.min() <= p.stroke_min_m or y.max() >= p.stroke_max_m:
-        raise ValueError(
-            "options['reference'] must stay inside the stroke "
-            f"({np.degrees(theta.min()):.1f} to {np.degrees(theta.max()):.1f} deg requested)"
-        )

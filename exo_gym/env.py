@@ -8,6 +8,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from exo_gym._validate import as_seed
 from exo_gym.config import EnvConfig, make_config
 from exo_gym.engine import RESET_OPTIONS, Engine, validate_action_single
 
@@ -165,8 +166,7 @@ class ExoKneeEHAEnv(ConfigView, gym.Env[np.ndarray, np.ndarray]):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
         """Start an episode; see the class docstring for ``options``."""
-        if seed is not None and (isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer))):
-            raise ValueError(f"seed must be an integer or None, got seed={seed!r}")
+        seed = as_seed(seed)
         pins = self._engine.prepare(options)  # refuse bad options before the seed is consumed
         super().reset(seed=seed)
         self._engine.reset([seed], self.np_random, pins)

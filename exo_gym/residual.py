@@ -109,6 +109,23 @@ class ResidualHold:
         self.episode_start[:] = False
         return self.base_action
 
+    def observe_last(self, obs: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """The base actions on the last observations of the episodes in ``rows`` ((n,) bool), (n,) float32.
+
+        What :meth:`observe` would give those envs, without a tick for the others: with a
+        base that has ``predict_rows`` (every ``baselines`` controller) only the rows'
+        state advances. Another base gives the rows' base action of the last tick.
+        """
+        out = self.base_action.copy()
+        rows = np.asarray(rows, dtype=bool).reshape(self.n_envs)
+        peek = getattr(self.base, "predict_rows", None)
+        if self.base is None:
+            out[rows] = 0.0
+        elif peek is not None:
+            a = peek(obs.reshape(self.n_envs, -1), rows)
+            out[rows] = np.asarray(a, dtype=np.float32).reshape(self.n_envs)[rows]
+        return out
+
     def extend(self, obs: np.ndarray) -> np.ndarray:
         """The agent's observation: ``obs`` (n, d) with the base action appended, float32."""
         return np.concatenate(
@@ -116,8 +133,8 @@ class ResidualHold:
         )
 
     def hold(self, residual: np.ndarray, mask: np.ndarray | None = None) -> None:
-        """Hold new residuals (all envs, or those in ``mask``)."""
-        r = np.asarray(residual, dtype=np.float32).reshape(-1)
+        """Hold new residuals (all envs, or those in ``mask``), clipped to [-1, 1] as the env clips its actions."""
+        r = np.clip(np.asarray(residual, dtype=np.float32).reshape(-1), -1.0, 1.0)  # as the env clips its actions
         if mask is None:
             self.residual[:] = r
         else:

@@ -20,10 +20,12 @@ from collections.abc import Iterable, Sequence
 from typing import Any
 
 import numpy as np
+from gymnasium.error import ResetNeeded
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 
 from exo_gym.engine import INFO_KEYS, Engine, validate_actions
 from exo_gym.env import ConfigView, check_render_mode, make_config
+from exo_gym.task import INFO_BOOL, INFO_INT
 from exo_gym.vector import check_batch_args
 
 __all__ = ["ExoKneeResidualSB3VecEnv", "ExoKneeSB3VecEnv"]
@@ -60,6 +62,8 @@ class ExoKneeSB3VecEnv(ConfigView, VecEnv):
         super().__init__(n, obs_space, act_space)
         self._rng = np.random.default_rng()
         self._actions = np.zeros(n)
+        self._ever_reset = False
+        self._info_types = tuple(bool if k in INFO_BOOL else int if k in INFO_INT else float for k in self._info_keys)
 
     def reset(self) -> np.ndarray:
         """Reset every sub-env; seeds (:meth:`seed`) and options (:meth:`set_options`) apply once."""
@@ -73,10 +77,13 @@ class ExoKneeSB3VecEnv(ConfigView, VecEnv):
                 e._apply_options(p, mask)
         self._reset_seeds()
         self._reset_options()
+        self._ever_reset = True
         return e.b.obs.copy()
 
     def step_async(self, actions: np.ndarray) -> None:
         """Store actions (validated now, so a bad action fails at its source)."""
+        if not self._ever_reset:
+            raise ResetNeeded("Cannot call step() before calling reset()")
         self._actions = validate_actions(actions, self.num_envs)
 
     def step_wait(self):
@@ -91,7 +98,8 @@ class ExoKneeSB3VecEnv(ConfigView, VecEnv):
         infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
         if rows is not None:
             for i in range(self.num_envs):
-                infos[i] = {k: float(rows[i][k]) for k in self._info_keys}
+                row = rows[i]
+                infos[i] = {k: t(row[k]) for k, t in zip(self._info_keys, self._info_types, strict=True)}
         for j, i in enumerate(np.flatnonzero(dones)):
             infos[i]["terminal_observation"] = terminal[j]
             infos[i]["TimeLimit.truncated"] = bool(time_limit[i])
@@ -109,9 +117,18 @@ class ExoKneeSB3VecEnv(ConfigView, VecEnv):
         raise AttributeError(f"cannot set {attr_name!r}: sub-envs of ExoKneeSB3VecEnv share one configuration")
 
     def env_method(self, method_name: str, *method_args, indices: VecEnvIndices = None, **method_kwargs) -> list[Any]:
-        """Call a method of this VecEnv once per requested index."""
-        fn = getattr(self, method_name)
-        return [fn(*method_args, **method_kwargs) for _ in self._get_indices(indices)]
+        """Call a method of this VecEnv once, on behalf of every sub-env; its result is listed once per index.
+
+        The sub-envs are rows of one batch, not objects, so a method can only be called on
+        all of them: ``indices`` naming a strict subset is refused (``ValueError``).
+        """
+        idx = list(self._get_indices(indices))
+        if sorted(int(i) for i in idx) != list(range(self.num_envs)):
+            raise ValueError(
+                f"env_method({method_name!r}) applies to all {self.num_envs} sub-envs at once; got indices={indices!r}"
+            )
+        result = getattr(self, method_name)(*method_args, **method_kwargs)
+        return [result] * len(idx)
 
     def env_is_wrapped(self, wrapper_class: type, indices: VecEnvIndices = None) -> list[bool]:
         """Sub-envs carry no Gymnasium wrappers."""
@@ -132,7 +149,8 @@ class ExoKneeResidualSB3VecEnv(ExoKneeSB3VecEnv):
     call; the agent's residual is held for ``decision_period`` ticks; the reward is the
     mean over the ticks until the sub-env's episode ended. A sub-env that ends within an
     agent step keeps being integrated (unobserved) until the step is over, then is
-    reset; its ``terminal_observation`` is the one at its last tick.
+    reset; its ``terminal_observation`` is the one at its last tick, with the base action on
+    that observation appended, as :class:`exo_gym.wrappers.ResidualAction` gives it.
 
     Args:
         num_envs: number of sub-envs.
@@ -172,6 +190,7 @@ class ExoKneeResidualSB3VecEnv(ExoKneeSB3VecEnv):
         done = np.zeros(n, dtype=bool)
         terminated = np.zeros(n, dtype=bool)
         terminal_obs = np.zeros((n, b.obs.shape[1] + 1), dtype=np.float32)
+        unread = np.zeros(n, dtype=bool)  # ended, the base action of their last observation not yet read
         for tick in range(self.decision_period):
             e.step(hold.applied().astype(np.float64))
             live = ~done
@@ -180,12 +199,16 @@ class ExoKneeResidualSB3VecEnv(ExoKneeSB3VecEnv):
             ended = live & e.ended()
             if ended.any():
                 terminal_obs[ended, :-1] = b.obs[ended]
-                terminal_obs[ended, -1] = hold.base_action[ended]  # the base action of the last tick
                 terminated |= ended & b.terminated
                 done |= ended
+                unread |= ended
             if tick == self.decision_period - 1 or done.all():
                 break
             hold.observe(b.obs)  # one call per tick: the base's integrators advance once
+            terminal_obs[unread, -1] = hold.base_action[unread]
+            unread[:] = False
+        if unread.any():  # as the wrapper: the last observation carries the base action on it
+            terminal_obs[unread, -1] = hold.observe_last(b.obs, unread)[unread]
         if done.any():
             e.restart(done)
             hold.mark_start(done)

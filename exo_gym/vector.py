@@ -23,7 +23,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from exo_gym._validate import as_int
+from exo_gym._validate import as_int, as_seed
 from exo_gym.engine import Engine, validate_actions
 from exo_gym.env import ConfigView, check_render_mode, make_config
 
@@ -35,16 +35,13 @@ def seeds_for(seed: int | list[int | None] | None, n: int) -> list[int | None]:
     if seed is None:
         return [None] * n
     if isinstance(seed, (int, np.integer)) and not isinstance(seed, (bool, np.bool_)):
-        return [int(seed) + i for i in range(n)]
+        first = as_seed(seed)
+        return [first + i for i in range(n)]
     if not isinstance(seed, (list, tuple)):
         raise ValueError(f"seed must be an int, None or a list of {n} seeds, got seed={seed!r}")
-    seeds = list(seed)
-    if len(seeds) != n:
-        raise ValueError(f"seed must be an int, None or a list of {n} seeds, got a list of {len(seeds)}")
-    for s in seeds:
-        if s is not None and (isinstance(s, (bool, np.bool_)) or not isinstance(s, (int, np.integer))):
-            raise ValueError(f"seed list entries must be integers or None, got {s!r}")
-    return seeds
+    if len(seed) != n:
+        raise ValueError(f"seed must be an int, None or a list of {n} seeds, got a list of {len(seed)}")
+    return [as_seed(s, f"seed[{i}]") for i, s in enumerate(seed)]
 
 
 def check_batch_args(num_envs: Any, max_episode_steps: Any) -> tuple[int, int | None]:
@@ -95,13 +92,16 @@ class ExoKneeEHAVectorEnv(ConfigView, VectorEnv):
         if options is not None and not isinstance(options, dict):
             raise ValueError(f"options must be a dict or None, got options={options!r}")
         options = dict(options or {})
-        mask = np.asarray(options.pop("reset_mask", e.all))
+        mask = options.pop("reset_mask", None)
+        mask = np.ones(self.num_envs, dtype=bool) if mask is None else np.asarray(mask)
         if mask.dtype != bool or mask.shape != (self.num_envs,):
             raise ValueError(f"options['reset_mask'] must be a boolean array of shape ({self.num_envs},)")
         seeds = seeds_for(seed, self.num_envs)
         pins = e.prepare(options)
         if seed is not None:
-            self._np_random, self._np_random_seed = seeding.np_random(seed if isinstance(seed, int) else None)
+            self._np_random, self._np_random_seed = seeding.np_random(
+                seeds[0] if isinstance(seed, (int, np.integer)) else None
+            )
         e.reset(seeds, self.np_random, pins, mask)
         self._ever_reset = True
         return e.b.obs.copy(), e.info_arrays()

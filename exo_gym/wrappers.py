@@ -3,7 +3,8 @@
 As in residual policy learning (Silver et al. 2018; Johannink et al. 2019), the applied
 action is ``clip(a_base + scale * a_res, -1, 1)``, where ``a_base`` is a scripted
 controller's action (e.g. ``baselines.make_controller("blf-ftc", env)``) and
-``a_res in [-1, 1]`` the agent's. The agent observes the env's observation with the base
+``a_res in [-1, 1]`` the agent's (a finite residual outside is clipped to it, as the env
+clips its actions). The agent observes the env's observation with the base
 action appended (already in [-1, 1]).
 
 The agent's decision period may be a whole multiple ``decision_period`` of the control
@@ -87,6 +88,9 @@ class ResidualAction(gym.Wrapper):
                 break
         info = dict(info)
         info.update(
-            base_action=base_used, residual_action=float(a_res[0]), applied_action=float(applied[0]), ticks=ticks
+            base_action=base_used,
+            residual_action=float(hold.residual[0]),
+            applied_action=float(applied[0]),
+            ticks=ticks,
         )
         return hold.extend(obs)[0], total / ticks, terminated, truncated, info

@@ -136,6 +136,26 @@ def test_episode_start_resets_only_those_envs(paper_env):
     assert not np.array_equal(c.internal_state[1], state_before[1]) or a[1, 0] != a_fresh[0]
 
 
+@pytest.mark.parametrize("name", CONTROLLERS)
+def test_predict_rows_advances_only_those_rows(name, paper_env):
+    obs0, _ = paper_env.reset(seed=0)
+    obs = np.stack([obs0, obs0, obs0])
+    c, twin = make_controller(name, paper_env), make_controller(name, paper_env)
+    for _ in range(5):
+        c.predict(obs)
+        twin.predict(obs)
+    rows = np.array([False, True, False])
+    before = c.internal_state
+    a_rows = c.predict_rows(obs, rows)
+    a_all, _ = twin.predict(obs)
+    assert a_rows[1, 0] == a_all[1, 0]  # the row's action is the one a tick gives it
+    after = c.internal_state
+    assert after[[0, 2]].tobytes() == before[[0, 2]].tobytes()  # the others untouched
+    assert after[1].tobytes() == twin.internal_state[1].tobytes()
+    # and the next full tick of the kept rows is the one they would have had
+    np.testing.assert_array_equal(c.predict(obs)[0][[0, 2]], a_all[[0, 2]])
+
+
 def test_wrong_shapes_are_rejected(paper_env):
     c = make_controller("pid", paper_env)
     with pytest.raises(ValueError, match="observation must have shape"):

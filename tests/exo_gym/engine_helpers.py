@@ -22,7 +22,7 @@ def make_engine(
     e.b.base_keys[:] = base
     e.b.episodes[:] = 0
     e.started[:] = True
-    _reset_all(n, e.all, e.b, e.templates, e.cfg)
+    _reset_all(n, np.ones(n, dtype=bool), e.b, e.templates, e.cfg)
     return e
 
 

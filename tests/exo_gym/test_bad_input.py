@@ -12,6 +12,7 @@ from engine_helpers import config_kwargs, make_engine, states
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+import exo_gym
 from exo_gym.env import ExoKneeEHAEnv
 from exo_gym.faults import FaultSchedule, FaultWindow
 from exo_gym.params import GeometryParams, PlantParams
@@ -232,6 +233,8 @@ def test_unknown_reset_option_raises_naming_it(env):
         ({"initial_state": (0.5, 0.0, 1e6, 1e6)}, ValueError, "initial_state"),
         ({"initial_state": (0.09, math.nan, 1e6, 1e6)}, ValueError, "initial_state"),
         ({"initial_state": (0.09, 0.0, -1.0, 1e6)}, ValueError, "initial_state"),
+        ({"initial_state": (0.09, 1e300, 1e6, 1e6)}, ValueError, "initial_state"),  # would blow up at the first step
+        ({"initial_state": (0.09, 0.0, 1e6, 3e7)}, ValueError, "relief"),
     ],
 )
 def test_bad_reset_option_values_raise(env, options, exc, match):
@@ -515,3 +518,23 @@ def test_option_errors_name_the_option():
         venv.reset(seed=0, options=42)
     with pytest.raises(ValueError, match="seed"):
         env.reset(seed="3")
+
+
+def test_every_corner_of_the_accepted_initial_state_box_steps_finite():
+    """The initial_state check refuses what would blow up, and everything it accepts integrates."""
+    env = gym.make(exo_gym.ENV_ID, scenario="paper")
+    cfg = env.unwrapped.config
+    p = cfg.plant
+    v_max = float(cfg.observation_bounds()[1, 1]) * cfg.velocity_scale_m_s
+    for y in (p.stroke_min_m, p.stroke_max_m):
+        for v in (-v_max, v_max):
+            for p1 in (0.0, p.relief_pressure_pa):
+                for p2 in (0.0, p.relief_pressure_pa):
+                    env.reset(seed=0, options={"initial_state": (y, v, p1, p2)})
+                    for a in (1.0, -1.0) * 10:
+                        obs, _, te, tr, info = env.step(np.array([a], np.float32))
+                        assert np.isfinite(obs).all() and np.isfinite(info["y_p"])
+                        if te or tr:
+                            break
+    with pytest.raises(ValueError, match="initial_state"):
+        env.reset(seed=0, options={"initial_state": (p.stroke_min_m, 1.01 * v_max, 1e6, 1e6)})

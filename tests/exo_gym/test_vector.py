@@ -194,3 +194,70 @@ def test_engine_takes_the_full_loops_once_an_env_is_on_the_chain():
     clean = venv.step(np.zeros((2, 1), dtype=np.float32))[0]
     assert not np.array_equal(noisy[:, 0], clean[:, 0]), "the sensing chain must have acted"
     assert ExoKneeEHAVectorEnv(num_envs=2, scenario="realistic")._engine.full
+
+
+def test_info_masks_are_fresh_arrays_and_do_not_steer_the_next_reset():
+    venv = gym.make_vec(exo_gym.ENV_ID, num_envs=3, vectorization_mode="vector_entry_point")
+    venv.reset(seed=0)
+    for _ in range(5):
+        _, _, _, _, info = venv.step(np.zeros((3, 1)))
+    info["_t"][:] = False  # a user (or a wrapper) editing a returned mask in place
+    _, info = venv.reset(seed=0)
+    assert np.array_equal(info["t"], np.zeros(3)) and info["_t"].all()
+    assert not np.shares_memory(info["_t"], info["_y_p"])
+    _, _, _, _, again = venv.step(np.zeros((3, 1)))
+    assert not np.shares_memory(again["_t"], info["_t"])
+
+
+def test_a_refused_vector_reset_changes_nothing():
+    venv = gym.make_vec(exo_gym.ENV_ID, num_envs=3, vectorization_mode="vector_entry_point")
+    venv.reset(seed=0)
+    e = venv.unwrapped._engine
+    keys, episodes = e.b.base_keys.copy(), e.b.episodes.copy()
+    with pytest.raises(ValueError, match=r"seed\[1\]"):
+        venv.reset(seed=[1, -1, 2])
+    with pytest.raises(ValueError, match="seed"):
+        venv.reset(seed=-4)
+    assert np.array_equal(e.b.base_keys, keys) and np.array_equal(e.b.episodes, episodes)
+
+
+def test_numpy_integer_seeds_act_as_python_ints():
+    venv = gym.make_vec(exo_gym.ENV_ID, num_envs=2, vectorization_mode="vector_entry_point")
+    a, _ = venv.reset(seed=np.int64(3))
+    b, _ = venv.reset(seed=3)
+    assert np.array_equal(a, b)
+    assert np.array_equal(venv.reset(seed=[np.int32(5), None])[0][0], venv.reset(seed=[5, None])[0][0])
+    env = gym.make(exo_gym.ENV_ID)
+    assert np.array_equal(env.reset(seed=np.int64(3))[0], a[0])
+    sb3 = ExoKneeSB3VecEnv(2)
+    sb3.seed(np.int64(3))
+    assert np.array_equal(sb3.reset(), a)
+
+
+def test_sb3_vecenv_refuses_a_step_before_reset_and_a_subset_env_method():
+    from gymnasium.error import ResetNeeded
+
+    venv = ExoKneeSB3VecEnv(2, info_keys=("hit_stop", "sensor_fault_position", "t"))
+    with pytest.raises(ResetNeeded):
+        venv.step(np.zeros((2, 1)))
+    venv.reset()
+    _, _, _, infos = venv.step(np.zeros((2, 1)))
+    assert type(infos[0]["hit_stop"]) is bool and type(infos[0]["sensor_fault_position"]) is int
+    assert type(infos[0]["t"]) is float
+    with pytest.raises(ValueError, match="indices"):
+        venv.env_method("reset", indices=[0])
+    k_before = venv._engine.b.episodes.copy()
+    assert len(venv.env_method("reset", indices=[0, 1])) == 2
+    assert np.array_equal(venv._engine.b.episodes, k_before + 1)  # one reset, not one per index
+
+
+def test_a_stepped_env_pickles_and_goes_on_identically():
+    import pickle
+
+    env = gym.make(exo_gym.ENV_ID)
+    env.reset(seed=4)
+    env.step(np.zeros(1))
+    twin = pickle.loads(pickle.dumps(env))
+    a = env.step(np.full(1, 0.3))
+    b = twin.step(np.full(1, 0.3))
+    assert np.array_equal(a[0], b[0]) and a[1] == b[1]

@@ -157,3 +157,35 @@ def test_residual_policy_carries_a_recurrent_agents_state_per_env():
     pol.reset()
     a, _ = pol.predict(obs)
     assert np.round(a[:, 0] * 1e3).tolist() == [1, 1, 1] and agent.starts[-1].all()
+
+
+@pytest.mark.parametrize("horizon", [7, 9])  # the episode ends mid-step (7) and on a step's last tick (9)
+def test_residual_vecenv_terminal_observation_carries_the_base_action_on_it_as_the_wrapper(horizon):
+    period = 3
+    kw = dict(scale=0.2, decision_period=period, scenario="random")
+    venv = ExoKneeResidualSB3VecEnv(
+        3, base_factory=lambda e: make_controller("blf-ftc", e), max_episode_steps=horizon, **kw
+    )
+    venv.seed(20)
+    venv.reset()
+    env = gym.make(exo_gym.ENV_ID, scenario="random", max_episode_steps=horizon)
+    w = ResidualAction(env, make_controller("blf-ftc", env), scale=kw["scale"], decision_period=period)
+    w.reset(seed=21)
+    rng = np.random.default_rng(1)
+    for _ in range(2 * horizon):
+        a = rng.uniform(-1, 1, (3, 1)).astype(np.float32)
+        vobs, _, vd, infos = venv.step(a)
+        wobs, _, te, tr, _ = w.step(a[1])
+        if te or tr:
+            assert vd[1] and infos[1]["TimeLimit.truncated"] == tr
+            assert np.array_equal(infos[1]["terminal_observation"], wobs)  # all 9 entries, the base action too
+            wobs, _ = w.reset()
+        assert np.array_equal(vobs[1], wobs)
+
+
+def test_residual_outside_its_box_is_clipped_as_env_actions_are():
+    env = gym.make(exo_gym.ENV_ID)
+    w = ResidualAction(env, None, scale=0.05, decision_period=1)
+    w.reset(seed=0)
+    _, _, _, _, info = w.step(np.array([10.0], np.float32))
+    assert info["residual_action"] == 1.0 and info["applied_action"] == pytest.approx(0.05)

@@ -10,6 +10,13 @@ decimated copy of the float arrays (to say *where* a mismatch starts).
 
 Re-record only when a change of behaviour is intended and explained in the commit:
 ``python tests/golden/record.py``.
+
+One intended change since db9af2b: in the residual SB3 VecEnv runs, the last entry of
+``terminal_obs`` (the base action) is now the base action on the terminal observation,
+as :class:`exo_gym.wrappers.ResidualAction` gives it, not the one of the tick before.
+Only that entry changed (21 terminal rows per scenario, column 8; every other array of
+every run compared equal in full); its two digests were updated alone, the rest is the
+db9af2b record.
 """
 
 from __future__ import annotations
