@@ -9,7 +9,7 @@ import numpy as np
 
 from baselines._model import ZERO_SIGNALS, observation_affine
 
-__all__ = ["N_OBS", "BatchController"]
+__all__ = ["N_OBS", "BatchController", "exo_env"]
 
 N_OBS = 8
 
@@ -27,6 +27,14 @@ def _finite(name: str, value: Any, *, positive: bool = False, nonnegative: bool 
     return v
 
 
+def exo_env(env: Any) -> Any:
+    """``env.unwrapped`` if ``env`` is an exo_gym ExoKneeEHA env (single or vector), else ``ValueError``."""
+    base = getattr(env, "unwrapped", env)
+    if not hasattr(base, "config") or not hasattr(base, "nominal_params"):
+        raise ValueError(f"env must be an exo_gym ExoKneeEHA env (got {type(env).__name__})")
+    return base
+
+
 class BatchController:
     """Common machinery: observation checks, per-env state, ``episode_start`` resets.
 
@@ -42,9 +50,7 @@ class BatchController:
     _state_dtype: np.dtype = np.dtype([("init", float)])
 
     def __init__(self, env: Any) -> None:
-        base = getattr(env, "unwrapped", env)
-        if not hasattr(base, "config") or not hasattr(base, "nominal_params"):
-            raise ValueError(f"env must be an exo_gym ExoKneeEHA env (got {type(env).__name__})")
+        base = exo_env(env)
         self.config = base.config
         self.dt = float(base.dt)
         self.k_c = float(base.k_c)

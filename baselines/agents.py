@@ -26,6 +26,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 
 __all__ = [
@@ -204,9 +205,13 @@ def detect_algo(path: str | Path) -> str:
     for key in _CONTRIB:
         if f"sb3_contrib.{key}." in module:
             return key
+    if module.startswith("sb3_contrib.common.recurrent"):
+        return "ppo_lstm"
     if module.startswith("stable_baselines3.common"):
+        if "cg_max_steps" in data:  # sb3-contrib's TRPO keeps SB3's actor-critic policy
+            return "trpo"
         return "ppo" if "clip_range" in data else "a2c"
-    raise ValueError(f"cannot tell the algorithm of {path} (policy module {module!r}); pass algo=")
+    raise ValueError(f"cannot tell the algorithm of {path} (policy module {module!r}); pass algo= (--algo)")
 
 
 def _obs_dim(path: Path) -> int | None:
@@ -223,7 +228,14 @@ def load_sb3_model(path: str | Path, algo: str | None = None) -> Any:
     p = Path(path)
     if not p.is_file():
         raise FileNotFoundError(f"no model file {p}")
-    return _algo_class(algo or detect_algo(p)).load(p, device="cpu")
+    key = algo or detect_algo(p)
+    cls = _algo_class(key)
+    try:
+        return cls.load(p, device="cpu")
+    except (TypeError, AttributeError, KeyError, ValueError) as exc:  # e.g. a SAC zip loaded as PPO
+        raise ValueError(
+            f"cannot load {p} as {cls.__name__} ({type(exc).__name__}: {exc}); is algo={key!r} (--algo) right?"
+        ) from None
 
 
 # -- the one entry point ---------------------------------------------------------------------------
@@ -268,6 +280,13 @@ def load_agent(
     path = Path(source)
     if text in pretrained_names():
         path = PRETRAINED_DIR / text
+    given = {"residual_base": residual_base, "scale": scale, "decision_period": decision_period}
+    if path.is_dir() and any(v is not None for v in given.values()):
+        set_ = ", ".join(k for k, v in given.items() if v is not None)
+        raise ValueError(
+            f"{set_} (--residual-base/--scale/--decision-period) apply to a bare .zip only; "
+            f"{text!r} is a run whose config fixes them"
+        )
     if path.is_dir() and (path / "config.yml").is_file() and (path / "model.zip").is_file():
         return _load_flat_folder(path, env, algo, name or path.name)
     if path.is_dir():
@@ -281,7 +300,7 @@ def load_agent(
         res = zoo_residual(run["config"])
         label = name or run["run"].name
         if res is None:
-            return _named(model, label)
+            return _plain(model, label)
         return _residual_policy(model, env, res["base"], res["scale"], res["decision_period"], label)
     if not path.is_file():
         raise FileNotFoundError(
@@ -297,7 +316,7 @@ def load_agent(
             raise ValueError(
                 f"{path} observes 9 values (the observation plus a base action): a residual agent; pass residual_base"
             )
-        return _named(model, label)
+        return _plain(model, label)
     if dim is not None and dim != 9:
         raise ValueError(f"{path} observes {dim} values; a residual agent observes 9 (observation + base action)")
     return _residual_policy(
@@ -325,8 +344,44 @@ def _load_flat_folder(path: Path, env: Any, algo: str | None, label: str) -> Any
         res = zoo_residual(cfg)
     model = load_sb3_model(path / "model.zip", algo or cfg.get("algo") or args.get("algo"))
     if res is None:
-        return _named(model, label)
+        return _plain(model, label)
     return _residual_policy(model, env, res["base"], res["scale"], res["decision_period"], label)
+
+
+class RecurrentAgent:
+    """A plain recurrent SB3 agent (sb3-contrib's ``RecurrentPPO``) as a batched policy.
+
+    Carries one LSTM state per env from call to call (``predict`` returns it, the evaluation
+    loop does not pass it back), started afresh where ``episode_start`` is true.
+    """
+
+    def __init__(self, model: Any, name: str) -> None:
+        self.model = model
+        self.name = name
+        self._state: Any = None
+        self._n = -1
+
+    def reset(self, n_envs: int | None = None) -> None:
+        """Forget every env's LSTM state."""
+        self._state, self._n = None, -1
+
+    def predict(self, observation: Any, state: Any = None, episode_start: Any = None, deterministic: bool = True):
+        """Actions for one observation or a batch, with each env's LSTM state carried on."""
+        obs = np.asarray(observation)
+        n = 1 if obs.ndim == 1 else obs.shape[0]
+        if n != self._n:
+            self._state, self._n = None, n
+        start = np.ones(n, dtype=bool) if episode_start is None and self._state is None else episode_start
+        start = np.zeros(n, dtype=bool) if start is None else np.asarray(start, dtype=bool).reshape(n)
+        act, self._state = self.model.predict(obs, state=self._state, episode_start=start, deterministic=deterministic)
+        return act, state
+
+
+def _plain(model: Any, name: str) -> Any:
+    """A non-residual agent as a policy: recurrent ones carry their state (:class:`RecurrentAgent`)."""
+    if getattr(getattr(model, "policy", None), "lstm_actor", None) is not None:
+        return RecurrentAgent(model, name)
+    return _named(model, name)
 
 
 def _named(model: Any, name: str) -> Any:

@@ -200,7 +200,7 @@ def run_benchmark(
 
     payload = {
         "protocol": {**t.as_dict(), "seeds_used": f"{seed_list[0]}-{seed_list[-1]}", "max_steps": steps},
-        "protocol_followed": seeds is None and max_steps in (None, t.episode_steps),
+        "protocol_followed": t.is_protocol(seed_list, steps),
         "tier": t.name,
         "scenario": t.scenario,
         "seeds": seed_list,

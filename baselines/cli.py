@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -30,6 +31,10 @@ class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> NoReturn:
         """Print one line and exit with status 2."""
         self.exit(2, f"{self.prog}: error: {' '.join(str(message).split())} (see {self.prog} --help)\n")
+
+
+#: The most episodes one command runs (a typo such as 0-999999999 fails at once, not out of memory).
+MAX_SEEDS = 100_000
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -51,6 +56,8 @@ def parse_seeds(text: str) -> list[int]:
         raise ValueError(f"malformed --seeds {text!r}: {form}") from None
     if lo < 0 or hi < lo:
         raise ValueError(f"malformed --seeds {text!r}: {form}")
+    if hi - lo + 1 > MAX_SEEDS:
+        raise ValueError(f"--seeds {text!r} asks for {hi - lo + 1} episodes; at most {MAX_SEEDS} per run")
     return list(range(lo, hi + 1))
 
 
@@ -85,6 +92,10 @@ def cmd_paper(args: argparse.Namespace) -> int:
     for name in names:
         if name not in CONTROLLER_FACTORIES:
             raise ValueError(f"unknown controller {name!r}; valid choices are: {', '.join(CONTROLLER_FACTORIES)}")
+    if args.seed < 0:
+        raise ValueError(f"--seed must be a non-negative integer, got {args.seed}")
+    if args.max_steps is not None and args.max_steps < 1:
+        raise ValueError(f"--max-steps must be a positive integer, got {args.max_steps}")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     kwargs = {} if args.max_steps is None else {"max_episode_steps": args.max_steps}
@@ -127,6 +138,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         raise ValueError("give exactly one of --controller NAME and --agent PATH")
     if args.controller is not None:
         _check_names([args.controller])
+        if args.algo is not None:
+            raise ValueError("--algo applies to --agent PATH, not to --controller")
     spec = args.controller if args.controller is not None else args.agent
     reference = None if args.reference == "none" else args.reference
     res = evaluate(
@@ -135,7 +148,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         seeds,
         max_steps=args.max_steps,
         reference=reference,
-        progress=not args.quiet and len(seeds) > 1,
+        progress=not args.quiet,
         batch_size=args.batch_size,
         **_residual_options(args),
     )
@@ -145,7 +158,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         print(f"policy {res['policy']}, tier {res['tier']}, seeds {args.seeds} ({len(seeds)} episodes)")
         for key in AGGREGATE_METRICS:
             v = res[key]
-            print(f"  {key:22s} {'-' if v is None else format(v, '.6g')}")
+            missing = v is None or (isinstance(v, float) and math.isnan(v))  # e.g. score with --reference none
+            print(f"  {key:22s} {'-' if missing else format(v, '.6g')}")
         print(f"  {'wall_clock_s':22s} {res['wall_clock_s']:.3g}")
     return 0
 
@@ -163,8 +177,9 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
     # default: the tier's table, the scripted controllers and the agents trained on that tier
     names = args.controllers if args.controllers is not None else tier_methods(tier.name)
     _check_names(names)
+    if not args.agent and any(v is not None for v in _residual_options(args).values()):
+        raise ValueError("--residual-base/--scale/--decision-period/--algo need --agent PATH")
     out = Path(args.out if args.out is not None else f"out/benchmark/{tier.name}")
-    out.mkdir(parents=True, exist_ok=True)
     methods: list[Any] = list(names)
     if args.agent:
         from exo_gym.vector import ExoKneeEHAVectorEnv
@@ -175,8 +190,7 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
             label = getattr(pol, "name", None) or Path(path).stem
             methods.append((label, pol))
         env.close()
-    elif any(v is not None for k, v in _residual_options(args).items()):
-        raise ValueError("--residual-base/--scale/--decision-period/--algo need --agent PATH")
+    out.mkdir(parents=True, exist_ok=True)
     res = run_benchmark(
         methods,
         out,

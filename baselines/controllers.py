@@ -41,7 +41,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-from baselines._base import BatchController
+from baselines._base import BatchController, exo_env
 from baselines.blf import BLFController
 from baselines.pid import PIDController
 
@@ -146,8 +146,10 @@ def make_controller(name: str, env: Any, **overrides: Any) -> BatchController:
     """Build the controller ``name`` for ``env``; keyword overrides replace its defaults.
 
     Raises:
-        ValueError: if ``name`` is not registered (the message lists the valid names).
+        ValueError: if ``name`` is not registered (the message lists the valid names), or
+            ``env`` is not an exo_gym env.
     """
     if name not in CONTROLLER_FACTORIES:
         raise ValueError(f"unknown controller {name!r}; valid choices are {sorted(CONTROLLER_FACTORIES)}")
+    exo_env(env)  # the same error for every controller, before a factory reads the env
     return CONTROLLER_FACTORIES[name](env, **overrides)

@@ -28,7 +28,15 @@ from typing import Any
 import numpy as np
 
 from baselines.metrics import RECORD_KEYS, aggregate, episode_metrics
-from baselines.policies import POLICIES, _predict_call, _reset_policy, make_policy, policy_names, register_policy
+from baselines.policies import (
+    POLICIES,
+    _predict_call,
+    _reset_policy,
+    check_policy_spec,
+    make_policy,
+    policy_names,
+    register_policy,
+)
 from baselines.protocol import get_tier
 
 __all__ = [
@@ -181,6 +189,17 @@ def _chunks(seeds: Sequence[int], size: int) -> list[list[int]]:
     return [list(seeds[i : i + size]) for i in range(0, len(seeds), size)]
 
 
+def _seed_list(seeds: Any) -> list[int]:
+    """``seeds`` as a list of integers >= 0 (an iterable of integers; a string or a float is refused)."""
+    if isinstance(seeds, (str, bytes)) or not hasattr(seeds, "__iter__"):
+        raise ValueError(f"seeds must be a list of non-negative integers, got seeds={seeds!r}")
+    out = list(seeds)
+    bad = [s for s in out if isinstance(s, (bool, np.bool_)) or not isinstance(s, (int, np.integer)) or s < 0]
+    if not out or bad:
+        raise ValueError(f"seeds must be a non-empty list of non-negative integers, got {bad[:5] or out}")
+    return [int(s) for s in out]
+
+
 def evaluate(
     policy: Any,
     tier: str = "random",
@@ -228,15 +247,15 @@ def evaluate(
         "wall_clock_s", <the aggregates of baselines.metrics.aggregate>, "per_seed": [...]}``.
     """
     t = get_tier(tier)
-    seed_list = [int(s) for s in (t.benchmark_seeds if seeds is None else seeds)]
-    if not seed_list or any(s < 0 for s in seed_list):
-        raise ValueError(f"seeds must be a non-empty list of non-negative integers, got {seed_list[:5]}")
+    seed_list = _seed_list(t.benchmark_seeds if seeds is None else seeds)
     steps = t.episode_steps if max_steps is None else max_steps
     if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1:
         raise ValueError(f"max_steps must be a positive integer, got {max_steps!r}")
     if isinstance(batch_size, bool) or not isinstance(batch_size, (int, np.integer)) or batch_size < 1:
         raise ValueError(f"batch_size must be a positive integer, got {batch_size!r}")
     keep = keep_records if isinstance(keep_records, bool) else {int(k) for k in keep_records}
+    if isinstance(reference, str):
+        check_policy_spec(reference, "reference")  # a typo fails now, not after the run
     t0 = time.perf_counter()
     chunks = _chunks(seed_list, int(batch_size))
     builder = _make_vec(t.scenario, len(chunks[0]), int(steps), env_kwargs)
@@ -283,7 +302,7 @@ def evaluate(
     ref_name = None
     if isinstance(reference, str):
         ref_name = reference
-        if reference == label or (isinstance(policy, str) and policy == reference):
+        if isinstance(policy, str) and policy == reference:
             ref_per = per_seed
         else:
             ref_per = evaluate(
@@ -304,7 +323,7 @@ def evaluate(
         "scenario": t.scenario,
         "seeds": seed_list,
         "max_steps": int(steps),
-        "protocol": max_steps in (None, t.episode_steps) and not env_kwargs,
+        "protocol": t.is_protocol(seed_list, steps, env_kwargs),
         "reference": ref_name,
         "wall_clock_s": wall,
         **aggregate(per_seed, ref_per),

@@ -15,7 +15,7 @@ import numpy as np
 
 from baselines.controllers import CONTROLLER_FACTORIES, make_controller
 
-__all__ = ["POLICIES", "make_policy", "policy_names", "register_policy"]
+__all__ = ["POLICIES", "check_policy_spec", "make_policy", "policy_names", "register_policy"]
 
 #: Name -> factory(env) of named policies beyond the scripted controllers and the shipped agents.
 POLICIES: dict[str, Callable[[Any], Any]] = {}
@@ -35,6 +35,15 @@ def policy_names() -> list[str]:
     from baselines.agents import pretrained_names
 
     return [*CONTROLLER_FACTORIES, *pretrained_names(), *POLICIES]
+
+
+def check_policy_spec(spec: Any, what: str = "policy") -> None:
+    """Refuse, before anything runs, a policy name that names nothing (a path is checked when loaded)."""
+    if not isinstance(spec, str):
+        return
+    looks_like_path = spec.endswith(".zip") or "/" in spec or "\\" in spec
+    if spec not in policy_names() and not looks_like_path:
+        raise ValueError(f"unknown {what} {spec!r}; valid choices are: {', '.join(policy_names())} (or a path)")
 
 
 def _label(policy: Any) -> str:
@@ -68,7 +77,13 @@ def make_policy(
             from baselines.residual import make_base
             from exo_gym.residual import ResidualPolicy
 
-            pol = ResidualPolicy(spec, make_base(residual_base, env), scale or 1.0, decision_period or 1, _label(spec))
+            pol = ResidualPolicy(
+                spec,
+                make_base(residual_base, env),
+                1.0 if scale is None else scale,
+                1 if decision_period is None else decision_period,
+                _label(spec),
+            )
             return pol, pol.name
         return spec, _label(spec)
     text = str(spec)
@@ -118,7 +133,15 @@ def _reset_policy(policy: Any, n: int) -> None:
         params = inspect.signature(reset).parameters
     except (TypeError, ValueError):  # pragma: no cover
         params = {}
-    if "n_envs" in params or len(params) >= 1:
-        reset(n)
+    if "n_envs" in params:
+        reset(n_envs=n)
+        return
+    first = next(iter(params.values()), None)
+    if (
+        first is not None
+        and first.kind in (first.POSITIONAL_ONLY, first.POSITIONAL_OR_KEYWORD)
+        and first.default is first.empty
+    ):
+        reset(n)  # reset(self, n) of a batched policy
     else:
         reset()

@@ -76,6 +76,13 @@ class Tier:
         """True for seeds of the training range (>= :data:`TRAIN_SEED_BASE`)."""
         return int(seed) >= TRAIN_SEED_BASE
 
+    def is_protocol(self, seeds: list[int], steps: int, env_kwargs: dict | None = None) -> bool:
+        """Whether a run on ``seeds`` of ``steps`` control periods follows the protocol.
+
+        That is: all of the benchmark seeds, at the protocol's episode length, on the tier's env unchanged.
+        """
+        return list(seeds) == list(self.benchmark_seeds) and int(steps) == self.episode_steps and not env_kwargs
+
     def as_dict(self) -> dict:
         """JSON-ready description (written into ``benchmark.json``)."""
         return {

@@ -137,3 +137,40 @@ def test_the_tier_agents_are_residuals_on_blf_chain(name, env_id, scale):
     assert (pol.scale, pol.decision_period, pol.base.name) == (scale, 10, "blf-chain")
     rec = read_record(name)
     assert pretrained_tier(name) == env_id.split("-")[1].lower() and rec["timesteps"] > 0 and rec["wall_clock_s"] > 0
+
+
+def test_residual_options_for_a_run_that_fixes_them_are_refused():
+    env = gym.make_vec(exo_gym.ENV_ID, num_envs=1, vectorization_mode="vector_entry_point")
+    name = pretrained_names()[0]
+    for opts in ({"scale": 5.0}, {"decision_period": 1}, {"residual_base": "none"}):
+        with pytest.raises(ValueError, match="bare .zip only"):
+            load_agent(name, env, **opts)
+
+
+def test_a_zip_loaded_as_the_wrong_algorithm_is_a_value_error_naming_algo(tiny_zips):
+    env = gym.make_vec(exo_gym.ENV_ID, num_envs=1, vectorization_mode="vector_entry_point")
+    with pytest.raises(ValueError, match="algo"):
+        load_agent(tiny_zips["plain"], env, algo="sac")
+
+
+def test_a_plain_recurrent_agent_keeps_its_lstm_state_from_step_to_step(tmp_path):
+    from sb3_contrib import RecurrentPPO
+
+    from baselines.agents import RecurrentAgent, detect_algo
+
+    env = gym.make(exo_gym.ENV_ID)
+    model = RecurrentPPO("MlpLstmPolicy", env, n_steps=16, batch_size=16, seed=0, device="cpu",
+                         policy_kwargs={"lstm_hidden_size": 8, "net_arch": [8]})  # fmt: skip
+    model.save(tmp_path / "lstm.zip")
+    assert detect_algo(tmp_path / "lstm.zip") == "ppo_lstm"
+    venv = gym.make_vec(exo_gym.ENV_ID, num_envs=2, vectorization_mode="vector_entry_point")
+    pol = load_agent(tmp_path / "lstm.zip", venv)
+    assert isinstance(pol, RecurrentAgent)
+    obs, _ = venv.reset(seed=[3, 4])
+    state, start = None, np.ones(2, dtype=bool)
+    for _ in range(30):  # the reference loop carries the state by hand, as SB3's evaluate_policy does
+        want, state = pol.model.predict(obs, state=state, episode_start=start, deterministic=True)
+        got, _ = pol.predict(obs, episode_start=start)
+        np.testing.assert_array_equal(got, want)
+        obs, *_ = venv.step(want)
+        start = np.zeros(2, dtype=bool)

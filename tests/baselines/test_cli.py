@@ -153,3 +153,25 @@ def test_paper_behind_the_realistic_chain(tmp_path, capsys):
     assert payload["scenario"] == "paper-realistic"
     assert set(payload["controllers"]) == {"blf-chain", "pid"}
     assert "blf-chain" in capsys.readouterr().out
+
+
+def test_a_huge_seed_range_is_refused_at_once():
+    with pytest.raises(ValueError, match="at most"):
+        parse_seeds("0-999999999")
+
+
+@pytest.mark.parametrize(
+    ("argv", "what"),
+    [
+        (["paper", "--seed", "-1"], "--seed"),
+        (["benchmark", "--controllers", "pid", "--scale", "0.1"], "--agent"),
+        (["evaluate", "--controller", "pid", "--algo", "sac"], "--algo"),
+    ],
+)
+def test_refused_arguments_leave_no_output_folder(argv, what, tmp_path, capsys):
+    out = tmp_path / "out"
+    extra = ["--out", str(out)] if argv[0] != "evaluate" else []
+    with pytest.raises(SystemExit) as exc:
+        main([*argv, *extra])
+    assert exc.value.code == 2 and what in capsys.readouterr().err
+    assert not out.exists()

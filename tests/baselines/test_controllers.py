@@ -202,3 +202,9 @@ def test_blf_chain_is_blf_ftc_on_the_ideal_tiers_and_knows_only_nominal_ranges()
     assert tc.valve_tau_s[0] <= c.options["chain_model_tau_s"] == nom["chain_model_tau_s"] <= tc.valve_tau_s[1]
     assert c.options["k3"] == CHAIN_GAINS["realistic"]["k3"]
     assert 0.2 < nom["limb_inertia_kg_m2"] < 0.7  # the midpoint wearer (docs/realism.md)
+
+
+@pytest.mark.parametrize("name", CONTROLLERS)
+def test_every_controller_refuses_a_foreign_env_with_the_same_value_error(name):
+    with pytest.raises(ValueError, match="exo_gym ExoKneeEHA env"):
+        make_controller(name, gym.make("Pendulum-v1"))

@@ -32,7 +32,7 @@ def test_batched_equals_serial_for_every_controller(name):
 def test_batched_equals_serial_at_the_protocol_length_with_chunks():
     seeds = [1000, 1003, 1004]
     res = evaluate("pid", "random", seeds, batch_size=2, reference=None)
-    assert res["protocol"] and res["max_steps"] == 20000
+    assert not res["protocol"] and res["max_steps"] == 20000  # three of the benchmark seeds: not the protocol
     assert all(p["n_steps"] == 20000 for p in res["per_seed"])
     assert res["per_seed"] == _serial(lambda env: make_controller("pid", env), seeds, 20000)
 
@@ -93,3 +93,32 @@ def test_evaluate_defaults_to_the_tier_benchmark_seeds_and_rejects_bad_input():
         evaluate("pid", "moon", [0], max_steps=10)
     res = evaluate("blf-ftc-paper", "random", max_steps=50, reference=None)
     assert res["seeds"] == list(range(1000, 1100)) and res["n_episodes"] == 100
+
+
+@pytest.mark.parametrize("seeds", ["12", [1.9], [True], 7, [-1], []])
+def test_evaluate_refuses_seeds_that_are_not_a_list_of_integers(seeds):
+    with pytest.raises(ValueError, match="seeds"):
+        evaluate("pid", "random", seeds, max_steps=10)
+
+
+class _MustNotRun:
+    def predict(self, obs):
+        raise AssertionError("the run started")
+
+
+def test_a_mistyped_reference_fails_before_the_run():
+    with pytest.raises(ValueError, match="unknown reference 'blf_ftc'"):
+        evaluate(_MustNotRun(), "random", [0], max_steps=10, reference="blf_ftc")
+
+
+def test_the_reference_is_chosen_by_the_policy_not_by_its_label():
+    res = evaluate("pid", "paper", [0], max_steps=400, name="blf-ftc", reference="blf-ftc")
+    ref = evaluate("blf-ftc", "paper", [0], max_steps=400, reference=None)
+    assert res["score"] != 1.0 and res["per_seed"][0]["rmse_m"] > ref["per_seed"][0]["rmse_m"]
+
+
+def test_a_policy_object_run_residually_refuses_scale_zero_and_period_zero():
+    with pytest.raises(ValueError, match="scale"):
+        evaluate(_Zero(), "random", [0], max_steps=10, residual_base="pid", scale=0.0, reference=None)
+    with pytest.raises(ValueError, match="decision_period"):
+        evaluate(_Zero(), "random", [0], max_steps=10, residual_base="pid", decision_period=0, reference=None)

@@ -36,3 +36,15 @@ def test_future_tiers_need_their_scenario(monkeypatch):
     assert protocol.available_tiers() == TIER_NAMES
     with pytest.raises(ValueError, match="unknown tier"):
         get_tier("moon")
+
+
+def test_a_run_follows_the_protocol_only_on_all_benchmark_seeds_at_full_length():
+    from baselines.protocol import BENCHMARK_SEEDS, EPISODE_STEPS, get_tier
+
+    t = get_tier("random")
+    assert t.is_protocol(list(BENCHMARK_SEEDS), EPISODE_STEPS)
+    assert not t.is_protocol([0], EPISODE_STEPS)  # other seeds
+    assert not t.is_protocol([100000], EPISODE_STEPS)  # a training seed
+    assert not t.is_protocol(list(BENCHMARK_SEEDS)[:50], EPISODE_STEPS)  # half of them
+    assert not t.is_protocol(list(BENCHMARK_SEEDS), EPISODE_STEPS - 1)  # shorter episodes
+    assert not t.is_protocol(list(BENCHMARK_SEEDS), EPISODE_STEPS, {"n_substeps": 4})  # another env
