@@ -188,6 +188,8 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
         for path in args.agent:
             pol = load_agent(path, env, **_residual_options(args))
             label = getattr(pol, "name", None) or Path(path).stem
+            if label in names or any(label == m[0] for m in methods if isinstance(m, tuple)):
+                label = str(path)  # two runs with the same folder or file name: tell them apart by path
             methods.append((label, pol))
         env.close()
     out.mkdir(parents=True, exist_ok=True)

@@ -174,3 +174,17 @@ def test_a_plain_recurrent_agent_keeps_its_lstm_state_from_step_to_step(tmp_path
         np.testing.assert_array_equal(got, want)
         obs, *_ = venv.step(want)
         start = np.zeros(2, dtype=bool)
+
+
+def test_two_agents_with_the_same_file_name_are_told_apart_by_path(tiny_zips, tmp_path):
+    import shutil
+
+    paths = []
+    for d in ("a", "b"):
+        (tmp_path / d).mkdir()
+        paths.append(str(shutil.copy(tiny_zips["plain"], tmp_path / d / "model.zip")))
+    out = tmp_path / "bench"
+    argv = ["benchmark", "--agent", *paths, "--controllers", "pid", "--seeds", "1000-1000", "--max-steps", "50"]
+    assert main([*argv, "--out", str(out), "--quiet"]) == 0
+    summary = json.loads((out / "benchmark.json").read_text())["summary"]
+    assert set(summary) == {"pid", "model", paths[1]}
