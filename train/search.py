@@ -15,6 +15,13 @@ sampler table and a storage string:
   a trial whose worker died is marked FAIL by the next worker that starts a trial, and
   re-queued once with the same parameters. Journal files (``*.log``) stay as the zoo
   makes them (optuna 5.1's journal storage has no heartbeat).
+
+Two repairs of the zoo (``rl_zoo3.exp_manager.ExperimentManager``), installed on import:
+
+* a sampled (or ``--trial-id``-loaded) ``policy_kwargs`` updates the YAML's instead of
+  replacing it, so that what the search does not sample (``lstm_hidden_size`` of
+  ``ppo_lstm``, ``n_critics``/``n_quantiles`` of ``tqc``) stays the recipe's;
+* ``--trial-id 0`` loads trial 0 (the zoo tests the id for truth and so ignored it).
 """
 
 from __future__ import annotations
@@ -27,8 +34,9 @@ from typing import Any
 
 import optuna
 from rl_zoo3 import hyperparams_opt
+from rl_zoo3.exp_manager import ExperimentManager
 
-__all__ = ["convert", "heartbeat_storage", "sample_offpolicy", "sample_onpolicy"]
+__all__ = ["convert", "heartbeat_storage", "merge_policy_kwargs", "sample_offpolicy", "sample_onpolicy"]
 
 
 def convert(params: dict[str, Any]) -> dict[str, Any]:
@@ -40,6 +48,15 @@ def convert(params: dict[str, Any]) -> dict[str, Any]:
     if "train_freq" in kw:
         kw["gradient_steps"] = kw["train_freq"]
     return {**kw, "policy_kwargs": policy_kwargs}
+
+
+def merge_policy_kwargs(recipe: Any, params: dict[str, Any]) -> dict[str, Any]:
+    """``params`` with its ``policy_kwargs`` laid over the recipe's (a dict or the YAML's ``"dict(...)"`` string)."""
+    if "policy_kwargs" not in params or not recipe:
+        return params
+    if isinstance(recipe, str):  # the zoo's YAML form, evaluated as the zoo does
+        recipe = eval(recipe, {"dict": dict})  # noqa: S307 - the project's own YAML files
+    return {**params, "policy_kwargs": {**recipe, **params["policy_kwargs"]}}
 
 
 def sample_offpolicy(trial: optuna.Trial, n_actions: int = 1, n_envs: int = 1, additional_args: Any = None, algo: str = "sac") -> dict[str, Any]:  # fmt: skip
@@ -112,7 +129,7 @@ if not getattr(optuna.create_study, "_exo_gym", False):
             try:
                 return _create_study(*args, storage=heartbeat_storage(storage), **kwargs)
             except Exception as exc:  # sqlalchemy's errors or optuna's DuplicatedStudyError
-                if attempt == 4 or not kwargs.get("load_if_exists", False):
+                if attempt == 4 or not kwargs.get("load_if_exists", False) or not _transient(exc):
                     raise
                 warnings.warn(f"creating the study failed ({type(exc).__name__}: {exc}); retrying", stacklevel=2)
                 time.sleep(0.5 + attempt)
@@ -120,3 +137,46 @@ if not getattr(optuna.create_study, "_exo_gym", False):
 
     _create_study_with_heartbeat._exo_gym = True  # type: ignore[attr-defined]
     optuna.create_study = _create_study_with_heartbeat
+
+
+def _transient(exc: BaseException) -> bool:
+    """Whether creating a study may succeed when tried again (a race between workers, a locked file)."""
+    import sqlalchemy.exc
+
+    return isinstance(
+        exc, (sqlalchemy.exc.OperationalError, sqlalchemy.exc.IntegrityError, optuna.exceptions.DuplicatedStudyError)
+    )
+
+
+if not getattr(ExperimentManager.objective, "_exo_gym", False):
+    _objective = ExperimentManager.objective
+    _read_hyperparameters = ExperimentManager.read_hyperparameters
+
+    def _objective_keeping_recipe(self: Any, trial: optuna.Trial) -> float:
+        sampler = hyperparams_opt.HYPERPARAMS_SAMPLER[self.algo]
+        recipe = self._hyperparams.get("policy_kwargs")
+        hyperparams_opt.HYPERPARAMS_SAMPLER[self.algo] = lambda *a, **k: merge_policy_kwargs(recipe, sampler(*a, **k))
+        try:
+            return _objective(self, trial)
+        finally:
+            hyperparams_opt.HYPERPARAMS_SAMPLER[self.algo] = sampler
+
+    def _read_hyperparameters_with_trial(self: Any) -> tuple[dict[str, Any], dict[str, Any]]:
+        trial_id, self.trial_id = self.trial_id, None  # the zoo's own loading skips trial 0; do it here
+        try:
+            hyperparams, saved = _read_hyperparameters(self)
+        finally:
+            self.trial_id = trial_id
+        if self.storage and self.study_name and trial_id is not None:
+            print(f"Loading trial {trial_id} from Optuna study {self.study_name}...")
+            params = merge_policy_kwargs(
+                hyperparams.get("policy_kwargs"), self.load_trial(self.storage, self.study_name, trial_id)
+            )
+            params.update(self.custom_hyperparams or {})  # -params still wins
+            hyperparams.update(params)
+            saved.update(params)
+        return hyperparams, saved
+
+    _objective_keeping_recipe._exo_gym = True  # type: ignore[attr-defined]
+    ExperimentManager.objective = _objective_keeping_recipe  # type: ignore[method-assign]
+    ExperimentManager.read_hyperparameters = _read_hyperparameters_with_trial  # type: ignore[method-assign]

@@ -164,3 +164,84 @@ def test_pretrained_agents_in_zoo_format_run_in_their_zoo_env(name):
         obs, r, term, trunc, info = env.step(model.predict(obs, deterministic=True)[0])
         assert np.isfinite(info["error"]) and not term
     assert (d / "record.json").exists() and (d / "legacy_config.yml").exists()
+
+
+def test_equals_forms_are_read_as_the_split_forms():
+    argv = zoo_argv(["--algo=tqc", "-optimize", "--log-folder=runs", "--env=exo_gym/ExoKneeEHA-Harsh-v0"])
+    assert str(HYPERPARAMS / "tqc.yml") in argv and "--algo=tqc" not in argv
+    assert argv[argv.index("--storage") + 1] == "sqlite:///runs/tqc/optuna.db"
+    assert argv[argv.index("--study-name") + 1] == "tqc-exo_gym-ExoKneeEHA-Harsh-v0"
+
+
+def test_env_kwargs_change_the_training_envs_only():
+    argv = zoo_argv(["--env-kwargs", "max_episode_steps:2000", "scenario:'harsh'", "-n", "10"])
+    i = argv.index("--eval-env-kwargs")
+    assert argv[i + 1 :] == ["scenario:'harsh'", "max_episode_steps:20000"]  # the protocol's 10-s evaluation
+    explicit = zoo_argv(["--env-kwargs", "max_episode_steps:2000", "--eval-env-kwargs", "max_episode_steps:100"])
+    assert explicit.count("--eval-env-kwargs") == 1 and explicit[-1] == "max_episode_steps:100"
+    assert "--eval-env-kwargs" not in zoo_argv(["-n", "10"])
+
+
+def test_a_failed_run_removes_only_its_own_folder_and_keeps_saved_models(tmp_path):
+    from train.__main__ import _RunFolder
+
+    own, other = tmp_path / "sac" / f"{ENV_NAME}_2", tmp_path / "sac" / f"{ENV_NAME}_1"
+    for d in (own, other):
+        d.mkdir(parents=True)
+    _RunFolder.path = own
+    assert _RunFolder.discard_if_unused() == "" and not own.exists() and other.exists()
+    own.mkdir()
+    (own / "rl_model_200_steps.zip").write_bytes(b"")
+    assert "kept" in _RunFolder.discard_if_unused() and (own / "rl_model_200_steps.zip").exists()
+
+
+def test_an_unknown_algo_is_one_line(capsys):
+    assert main(["--algo", "foo"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: unknown --algo 'foo'") and "\n" not in err
+
+
+def test_trial_id_0_loads_trial_0_and_a_search_keeps_the_recipes_other_policy_kwargs(tmp_path, monkeypatch):
+    import optuna
+
+    import train.search as search
+
+    merged = search.merge_policy_kwargs(
+        "dict(net_arch=[64, 64], lstm_hidden_size=64)", {"policy_kwargs": {"net_arch": [128] * 2}}
+    )
+    assert merged["policy_kwargs"] == {"net_arch": [128, 128], "lstm_hidden_size": 64}
+    monkeypatch.chdir(tmp_path)
+    storage = f"sqlite:///{tmp_path}/study.db"
+    study = optuna.create_study(storage=storage, study_name="s", direction="maximize")
+    params = {"learning_rate": 3.3e-4, "gamma": 0.95, "batch_size": 64, "train_freq": 2, "net_width": 64, "tau": 0.02}
+    distributions = {
+        "learning_rate": optuna.distributions.FloatDistribution(1e-5, 1e-3, log=True),
+        "gamma": optuna.distributions.CategoricalDistribution([0.9, 0.95, 0.98, 0.99]),
+        "batch_size": optuna.distributions.CategoricalDistribution([64, 128, 256, 512]),
+        "train_freq": optuna.distributions.CategoricalDistribution([1, 2, 4]),
+        "net_width": optuna.distributions.CategoricalDistribution([64, 128, 256]),
+        "tau": optuna.distributions.CategoricalDistribution([0.005, 0.01, 0.02, 0.05]),
+    }
+    study.add_trial(optuna.trial.create_trial(params=params, distributions=distributions, value=0.0))
+    conf = tiny_conf(tmp_path, "sac", policy_kwargs="dict(net_arch=[32, 32], log_std_init=-3.0)")
+    argv = ["--algo", "sac", "-conf", str(conf), "-n", "64", "--eval-freq", "-1", "--storage", storage]
+    assert main([*argv, "--study-name", "s", "--trial-id", "0", "--num-threads", "1", "--seed", "100000"]) == 0
+    cfg = yaml.load(
+        (tmp_path / "logs" / "sac" / f"{ENV_NAME}_1" / ENV_NAME / "config.yml").read_text(), Loader=yaml.UnsafeLoader
+    )
+    assert cfg["learning_rate"] == 3.3e-4 and cfg["tau"] == 0.02 and cfg["gradient_steps"] == 2
+    pk = cfg["policy_kwargs"]
+    assert pk["net_arch"] == [64, 64] and pk["log_std_init"] == -3.0  # the sampled width, the recipe's log-std
+
+
+def test_a_storage_url_that_cannot_work_fails_at_once_without_retries(recwarn):
+    import time
+
+    import optuna
+
+    import train.search  # noqa: F401 - installs the retrying create_study
+
+    t0 = time.perf_counter()
+    with pytest.raises(Exception):  # noqa: B017 - whatever sqlalchemy raises for a bad URL
+        optuna.create_study(storage="foo://bar", study_name="s", load_if_exists=True)
+    assert time.perf_counter() - t0 < 1.0 and not [w for w in recwarn if "retrying" in str(w.message)]
