@@ -208,6 +208,18 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_compare(args: argparse.Namespace) -> int:
+    """The ``compare`` command: methods of a benchmark against a base, paired by seed."""
+    from baselines.paired import compare_methods, format_comparison, load_benchmark
+
+    rows = compare_methods(load_benchmark(args.benchmark), args.base, args.methods)
+    if args.json:
+        print(json.dumps(strict_json(rows), allow_nan=False))
+    else:
+        print(format_comparison(rows))
+    return 0
+
+
 def _agent_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--residual-base", default=None, help="base controller of a residual agent zip (or 'none')")
     p.add_argument("--scale", type=float, default=None, help="residual authority of a residual agent zip")
@@ -255,6 +267,12 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--quiet", action="store_true", help="no progress bars")
     _agent_options(b)
     b.set_defaults(func=cmd_benchmark)
+    c = sub.add_parser("compare", help="methods of a benchmark against a base, paired by seed")
+    c.add_argument("benchmark", help="a benchmark.json or the folder that holds it")
+    c.add_argument("--base", default="blf-chain", help="the method compared against (default blf-chain)")
+    c.add_argument("--methods", nargs="+", default=None, help="methods to compare (default: all others)")
+    c.add_argument("--json", action="store_true", help="print strict JSON instead of a markdown table")
+    c.set_defaults(func=cmd_compare)
     return parser
 
 
