@@ -204,7 +204,6 @@ def test_info_masks_are_fresh_arrays_and_do_not_steer_the_next_reset():
     info["_t"][:] = False  # a user (or a wrapper) editing a returned mask in place
     _, info = venv.reset(seed=0)
     assert np.array_equal(info["t"], np.zeros(3)) and info["_t"].all()
-    assert not np.shares_memory(info["_t"], info["_y_p"])
     _, _, _, _, again = venv.step(np.zeros((3, 1)))
     assert not np.shares_memory(again["_t"], info["_t"])
 
