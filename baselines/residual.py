@@ -31,8 +31,11 @@ def make_base(name: str, env: gym.Env):
     return None if name == "none" else make_controller(name, env)
 
 
-class ResidualOnController(ResidualAction):
+class ResidualOnController(ResidualAction, gym.utils.RecordConstructorArgs):
     """:class:`exo_gym.wrappers.ResidualAction` over the scripted controller named ``base``.
+
+    Its arguments are recorded in ``env.spec`` (Gymnasium's ``RecordConstructorArgs``), so
+    ``env.spec.make()`` and Gymnasium's ``check_env`` rebuild it, with a fresh controller.
 
     Args:
         env: an exo_gym env (``gym.make(...)``).
@@ -42,5 +45,6 @@ class ResidualOnController(ResidualAction):
     """
 
     def __init__(self, env: gym.Env, base: str = "blf-ftc", scale: float = 0.1, decision_period: int = 1) -> None:
+        gym.utils.RecordConstructorArgs.__init__(self, base=base, scale=scale, decision_period=decision_period)
         super().__init__(env, make_base(base, env), scale=scale, decision_period=decision_period)
         self.base_name = base

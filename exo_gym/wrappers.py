@@ -39,7 +39,10 @@ __all__ = ["BaseController", "ResidualAction", "check_residual_args", "combine",
 class ResidualAction(gym.Wrapper):
     """Residual control on top of a base controller (see the module docstring).
 
-    A thin Gymnasium shell over :class:`exo_gym.residual.ResidualHold` with one env.
+    A thin Gymnasium shell over :class:`exo_gym.residual.ResidualHold` with one env. It holds
+    a controller object, which a spec cannot rebuild: for ``env.spec.make()`` or
+    Gymnasium's ``check_env`` use :class:`baselines.residual.ResidualOnController`, which
+    takes the base controller by name.
 
     Args:
         env: an ``exo_gym/ExoKneeEHA-v0`` env (from ``gym.make``).

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -189,3 +191,17 @@ def test_residual_outside_its_box_is_clipped_as_env_actions_are():
     w.reset(seed=0)
     _, _, _, _, info = w.step(np.array([10.0], np.float32))
     assert info["residual_action"] == 1.0 and info["applied_action"] == pytest.approx(0.05)
+
+
+def test_the_named_residual_wrapper_is_rebuilt_from_its_spec():
+    from gymnasium.utils.env_checker import check_env
+
+    from baselines.residual import ResidualOnController
+
+    w = ResidualOnController(gym.make(exo_gym.ENV_ID), base="blf-ftc", scale=0.1, decision_period=3)
+    with warnings.catch_warnings():  # check_env suggests the unwrapped env; the wrapper is the point here
+        warnings.filterwarnings("ignore", message=".*different from the unwrapped")
+        check_env(w)  # includes Gymnasium's re-creation from the spec
+    twin = w.spec.make()
+    assert isinstance(twin, ResidualOnController) and twin.base is not w.base
+    assert np.array_equal(twin.reset(seed=5)[0], w.reset(seed=5)[0])
