@@ -371,8 +371,10 @@ class RecurrentAgent:
         n = 1 if obs.ndim == 1 else obs.shape[0]
         if n != self._n:
             self._state, self._n = None, n
-        start = np.ones(n, dtype=bool) if episode_start is None and self._state is None else episode_start
-        start = np.zeros(n, dtype=bool) if start is None else np.asarray(start, dtype=bool).reshape(n)
+        if episode_start is None:  # no flags: a new batch starts, a running one goes on
+            start = np.full(n, self._state is None)
+        else:
+            start = np.asarray(episode_start, dtype=bool).reshape(n)
         act, self._state = self.model.predict(obs, state=self._state, episode_start=start, deterministic=deterministic)
         return act, state
 

@@ -41,9 +41,12 @@ def check_policy_spec(spec: Any, what: str = "policy") -> None:
     """Refuse, before anything runs, a policy name that names nothing (a path is checked when loaded)."""
     if not isinstance(spec, str):
         return
-    looks_like_path = spec.endswith(".zip") or "/" in spec or "\\" in spec
-    if spec not in policy_names() and not looks_like_path:
+    if spec not in policy_names() and not _looks_like_path(spec):
         raise ValueError(f"unknown {what} {spec!r}; valid choices are: {', '.join(policy_names())} (or a path)")
+
+
+def _looks_like_path(text: str) -> bool:
+    return text.endswith(".zip") or "/" in text or "\\" in text
 
 
 def _label(policy: Any) -> str:
@@ -95,8 +98,7 @@ def make_policy(
         return POLICIES[text](env), text
     from baselines.agents import load_agent, pretrained_names
 
-    looks_like_path = text.endswith(".zip") or "/" in text or "\\" in text
-    if text in pretrained_names() or looks_like_path:
+    if text in pretrained_names() or _looks_like_path(text):
         pol = load_agent(text, env, algo=algo, **residual)
         return pol, _label(pol)
     raise ValueError(f"unknown controller {text!r}; valid choices are: {', '.join(policy_names())} (or a path)")

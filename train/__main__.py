@@ -22,9 +22,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from baselines.protocol import EPISODE_STEPS
+
 HYPERPARAMS = Path(__file__).resolve().parent / "hyperparams"
-#: The protocol's episode length, given to the evaluation env (baselines.protocol.EPISODE_STEPS).
-EVAL_EPISODE_STEPS = 20000
 
 
 def _split_equals(argv: list[str]) -> list[str]:
@@ -68,7 +68,7 @@ def zoo_argv(argv: list[str]) -> list[str]:
     train_kwargs = _values(argv, ("--env-kwargs",))
     if train_kwargs and _values(argv, ("--eval-env-kwargs",)) is None:
         kept = [kv for kv in train_kwargs if kv.split(":", 1)[0] != "max_episode_steps"]
-        argv = [*argv, "--eval-env-kwargs", *kept, f"max_episode_steps:{EVAL_EPISODE_STEPS}"]
+        argv = [*argv, "--eval-env-kwargs", *kept, f"max_episode_steps:{EPISODE_STEPS}"]
     return out + argv
 
 
@@ -79,13 +79,11 @@ def _check(args: list[str]) -> None:
     algo = _flag(args, ("--algo",), "sac")
     if algo not in ALGOS:
         raise ValueError(f"unknown --algo {algo!r}; the zoo knows {', '.join(sorted(ALGOS))}")
-    if not (HYPERPARAMS / f"{algo}.yml").is_file() and _flag(args, ("-conf", "--conf-file"), "") == str(
-        HYPERPARAMS / f"{algo}.yml"
-    ):
+    recipe = HYPERPARAMS / f"{algo}.yml"  # the default -conf; a user's -conf comes later and wins
+    if _flag(args, ("-conf", "--conf-file"), "") == str(recipe) and not recipe.is_file():
         shipped = sorted(p.stem for p in HYPERPARAMS.glob("*.yml"))
         raise ValueError(
-            f"no shipped recipe {HYPERPARAMS / (algo + '.yml')} for --algo {algo!r} "
-            f"(shipped: {', '.join(shipped)}); pass -conf FILE"
+            f"no shipped recipe {recipe} for --algo {algo!r} (shipped: {', '.join(shipped)}); pass -conf FILE"
         )
 
 
