@@ -125,6 +125,22 @@ class BatchController:
         act = self._act.astype(np.float32)
         return (act if single else act.reshape(n, 1)), state
 
+    def predict_trusted(self, observation: np.ndarray, episode_start: np.ndarray) -> np.ndarray:
+        """:meth:`predict` without its input checks, for the engine's own observations.
+
+        ``observation`` (N, 8) float32 or float64, finite (the engine makes every observation
+        finite); ``episode_start`` (N,) bool. Returns the actions (N,) float64 (a buffer:
+        copy to keep); the same numbers as :meth:`predict`, which casts them to float32.
+        """
+        n = observation.shape[0]
+        if self._state.shape[0] != n:
+            self._allocate(n)
+        reset = self._reset
+        reset |= episode_start
+        self._run(observation, reset)
+        reset[:] = False
+        return self._act
+
     def predict_rows(self, observation: np.ndarray, rows: np.ndarray) -> np.ndarray:
         """:meth:`predict` on a batch (N, 8) that advances only the envs in ``rows`` ((N,) bool).
 

@@ -20,6 +20,8 @@ from typing import Any, Protocol
 import numpy as np
 from gymnasium import spaces
 
+from exo_gym.task import N_OBS
+
 __all__ = [
     "BaseController",
     "ResidualHold",
@@ -42,7 +44,8 @@ class BaseController(Protocol):
 def combine(base: np.ndarray, residual: np.ndarray, scale: float, out: np.ndarray | None = None) -> np.ndarray:
     """``clip(base + scale * residual, -1, 1)``: the one rule of residual control."""
     out = np.add(base, scale * residual, out=out)
-    return np.clip(out, -1.0, 1.0, out=out)
+    # = np.clip(out, -1, 1) bit for bit (NaN included), at a fraction of np.clip's call cost
+    return np.minimum(np.maximum(out, -1.0, out=out), 1.0, out=out)
 
 
 def check_residual_args(scale: float, decision_period: int) -> tuple[float, int]:
@@ -91,6 +94,10 @@ class ResidualHold:
         self.residual = np.zeros(self.n_envs, dtype=np.float32)
         self.episode_start = np.ones(self.n_envs, dtype=bool)
         self._applied = np.zeros(self.n_envs, dtype=np.float32)
+        self._scaled = np.zeros(self.n_envs, dtype=np.float32)
+        # a baselines controller's predict without its input checks, for the engine's own
+        # observations (finite by construction, of the right shape); the same actions
+        self._trusted = getattr(base, "predict_trusted", None)
 
     def mark_start(self, mask: np.ndarray | None = None) -> None:
         """Flag new episodes (all envs, or those in ``mask``): the base resets at the next :meth:`observe`."""
@@ -103,6 +110,8 @@ class ResidualHold:
         """Run the base policy on ``obs`` (n, d); return the base actions (n,) float32."""
         if self.base is None:
             self.base_action[:] = 0.0
+        elif self._trusted is not None and obs.shape == (self.n_envs, N_OBS):
+            self.base_action[:] = self._trusted(obs, self.episode_start)
         else:
             a, _ = self.base.predict(obs.reshape(self.n_envs, -1), episode_start=self.episode_start)
             self.base_action[:] = np.asarray(a, dtype=np.float32).reshape(self.n_envs)
@@ -139,10 +148,12 @@ class ResidualHold:
             self.residual[:] = r
         else:
             self.residual[np.asarray(mask, dtype=bool)] = r
+        self._scaled = self.scale * self.residual  # float32, as combine computes it
 
     def applied(self) -> np.ndarray:
         """``clip(a_base + scale * a_res, -1, 1)`` for every env, (n,) float32 (a buffer: copy to keep)."""
-        return combine(self.base_action, self.residual, self.scale, out=self._applied)
+        out = np.add(self.base_action, self._scaled, out=self._applied)  # = combine(base, residual, scale)
+        return np.minimum(np.maximum(out, -1.0, out=out), 1.0, out=out)
 
 
 class ResidualPolicy:

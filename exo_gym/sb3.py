@@ -63,6 +63,8 @@ class ExoKneeSB3VecEnv(ConfigView, VecEnv):
         self._rng = np.random.default_rng()
         self._actions = np.zeros(n)
         self._ever_reset = False
+        #: the seeds of the last :meth:`reset` per sub-env (None: not reseeded).
+        self.last_reset_seeds: list[int | None] = [None] * n
         self._info_types = tuple(bool if k in INFO_BOOL else int if k in INFO_INT else float for k in self._info_keys)
 
     def reset(self) -> np.ndarray:
@@ -75,6 +77,7 @@ class ExoKneeSB3VecEnv(ConfigView, VecEnv):
                 mask = np.zeros(self.num_envs, dtype=bool)
                 mask[i] = True
                 e._apply_options(p, mask)
+        self.last_reset_seeds = list(self._seeds)
         self._reset_seeds()
         self._reset_options()
         self._ever_reset = True
@@ -191,22 +194,30 @@ class ExoKneeResidualSB3VecEnv(ExoKneeSB3VecEnv):
         terminated = np.zeros(n, dtype=bool)
         terminal_obs = np.zeros((n, b.obs.shape[1] + 1), dtype=np.float32)
         unread = np.zeros(n, dtype=bool)  # ended, the base action of their last observation not yet read
+        any_done = False  # the common case, no sub-env ended within this step, takes the short path
         for tick in range(self.decision_period):
-            e.step(hold.applied().astype(np.float64))
-            live = ~done
-            total[live] += b.reward[live]
-            ticks[live] += 1
-            ended = live & e.ended()
+            e.step(hold.applied())  # float32, widened exactly into the engine's float64 actions
+            if any_done:
+                live = ~done
+                total[live] += b.reward[live]
+                ticks[live] += 1
+                ended = live & e.ended()
+            else:
+                total += b.reward
+                ticks += 1
+                ended = e.ended()
             if ended.any():
                 terminal_obs[ended, :-1] = b.obs[ended]
                 terminated |= ended & b.terminated
                 done |= ended
                 unread |= ended
-            if tick == self.decision_period - 1 or done.all():
+                any_done = True
+            if tick == self.decision_period - 1 or (any_done and done.all()):
                 break
             hold.observe(b.obs)  # one call per tick: the base's integrators advance once
-            terminal_obs[unread, -1] = hold.base_action[unread]
-            unread[:] = False
+            if any_done:
+                terminal_obs[unread, -1] = hold.base_action[unread]
+                unread[:] = False
         if unread.any():  # as the wrapper: the last observation carries the base action on it
             terminal_obs[unread, -1] = hold.observe_last(b.obs, unread)[unread]
         if done.any():

@@ -160,6 +160,29 @@ def _check(args: list[str]) -> None:
             raise ValueError(f"--storage {storages[-1]}: the folder {path.parent} does not exist; create it first")
 
 
+def _native_choice(args: list[str]) -> list[str]:
+    """``--vec-env native`` (the default) -> the zoo's default, with ``EXO_GYM_VEC_ENV`` telling :mod:`train.native`."""
+    import os
+
+    from train.native import ENV_VAR
+
+    choice = _flag(args, ("--vec-env",), "native")
+    if choice not in ("native", "dummy", "subproc"):
+        raise ValueError(f"--vec-env {choice!r}: expected native (the default), dummy or subproc")
+    os.environ[ENV_VAR] = "dummy" if choice == "dummy" else "native"
+    if choice != "native":
+        return args
+    out, skip = [], False
+    for a in args:
+        if skip:
+            skip = False
+        elif a == "--vec-env":
+            skip = True
+        else:
+            out.append(a)
+    return out
+
+
 def _default_storage(args: list[str]) -> str:
     """The ``--storage`` that :func:`zoo_argv` puts in front for ``-optimize``."""
     folder = _flag(args, ("-f", "--log-folder"), "logs")
@@ -250,6 +273,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         try:
             _check(args)
+            args = _native_choice(args)
         except ValueError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2

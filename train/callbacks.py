@@ -169,8 +169,12 @@ class ProtocolSeeds(BaseCallback):
             raise ValueError(f"eval_seeds must be non-empty, outside 1000-1099 and < {MIN_TRAINING_SEED}")
 
     def _on_training_start(self) -> None:
-        for env in self.training_env.unwrapped.envs if hasattr(self.training_env.unwrapped, "envs") else []:
-            seed = env.unwrapped.np_random_seed
+        venv = self.training_env.unwrapped
+        if hasattr(venv, "envs"):
+            seeds = [env.unwrapped.np_random_seed for env in venv.envs]
+        else:  # exo-gym's native VecEnv
+            seeds = list(getattr(venv, "last_reset_seeds", []))
+        for seed in seeds:
             if seed is not None and 0 <= seed < MIN_TRAINING_SEED:
                 raise ValueError(
                     f"training env seeded with {seed}: use --seed >= {MIN_TRAINING_SEED} (docs/training.md)"

@@ -41,6 +41,8 @@ from rl_zoo3.callbacks import TrialEvalCallback
 from rl_zoo3.exp_manager import ExperimentManager
 from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 
+from train import native
+
 __all__ = [
     "RolloutTrialEvalCallback",
     "convert",
@@ -185,6 +187,8 @@ class RolloutTrialEvalCallback(TrialEvalCallback):
 
 
 exp_manager.TrialEvalCallback = RolloutTrialEvalCallback  # the name ExperimentManager.objective builds
+
+native.install()  # training envs as the native batched VecEnv (train/native.py)
 
 if not getattr(ExperimentManager.objective, "_exo_gym", False):
     _objective = ExperimentManager.objective

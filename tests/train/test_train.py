@@ -112,7 +112,7 @@ def test_zoo_smoke_run_of_each_shipped_recipe(tmp_path, algo, monkeypatch):
     conf = tiny_conf(tmp_path, algo)
     assert main(["--algo", algo, "-n", "256", "-conf", str(conf), "-f", "logs", "--eval-freq", "128", *FAST_EVAL]) == 0
     run = tmp_path / "logs" / algo / f"{ENV_NAME}_1"
-    for name in (f"{ENV_NAME}.zip", "best_model.zip", "evaluations.npz", "0.monitor.csv"):
+    for name in (f"{ENV_NAME}.zip", "best_model.zip", "evaluations.npz", "native.monitor.csv"):
         assert (run / name).exists(), name
     cfg = yaml.load((run / ENV_NAME / "config.yml").read_text(), Loader=yaml.UnsafeLoader)
     assert cfg["env_wrapper"][0]["baselines.residual.ResidualOnController"]["base"] == "blf-ftc"
@@ -137,7 +137,9 @@ def test_evaluation_uses_the_protocol_seeds_every_time(tmp_path, monkeypatch):
     [
         (["--algo", "td3"], "td3.yml"),
         (["--seed", "7"], "--seed >= 100000"),
+        (["--seed", "7", "--vec-env", "dummy"], "--seed >= 100000"),
         (["--env", "exo_gym/NoSuch-v0"], "not found in gym registry"),
+        (["--vec-env", "gpu"], "--vec-env 'gpu'"),
     ],
 )
 def test_bad_input_is_one_line_status_2_and_no_run_folder(tmp_path, monkeypatch, capsys, args, message):
@@ -341,3 +343,35 @@ def test_the_critic_warm_up_says_that_it_runs(capsys):
     out = capsys.readouterr().out
     assert "critic warm-up, 20 base-controller steps then 2 critic updates" in out and "warm-up done in" in out
     assert model.replay_buffer.size() == 20
+
+
+@pytest.mark.parametrize("algo", ["ppo", "sac"])
+def test_native_training_envs_train_the_same_model_as_dummyvecenv(tmp_path, monkeypatch, capsys, algo):
+    """The native batched VecEnv gives the zoo the same transitions: equal seeds, equal weights."""
+    from train.native import ENV_VAR
+
+    monkeypatch.setenv(ENV_VAR, "native")  # main() sets it; restored after the test
+    monkeypatch.chdir(tmp_path)
+    conf = tiny_conf(tmp_path, algo, env_kwargs={"max_episode_steps": 60})  # episodes end within the run
+    argv = ["--algo", algo, "-n", "400", "-conf", str(conf), "--eval-freq", "-1", *FAST_EVAL]
+    assert main([*argv, "-f", "native"]) == 0
+    assert "Training envs: exo-gym's native ExoKneeResidualSB3VecEnv" in capsys.readouterr().out
+    assert main([*argv, "-f", "dummy", "--vec-env", "dummy"]) == 0
+    assert "Training envs: the zoo's DummyVecEnv (EXO_GYM_VEC_ENV=dummy)" in capsys.readouterr().out
+    runs = {k: tmp_path / k / algo / f"{ENV_NAME}_1" for k in ("native", "dummy")}
+    assert (runs["native"] / "native.monitor.csv").exists() and (runs["dummy"] / "0.monitor.csv").exists()
+    models = {k: zoo_algos()[algo].load(r / f"{ENV_NAME}.zip", device="cpu") for k, r in runs.items()}
+    a, b = (m.policy.state_dict() for m in models.values())
+    assert models["native"].num_timesteps == models["dummy"].num_timesteps >= 400
+    assert all(th.equal(a[k], b[k]) for k in a)
+
+
+def test_native_training_envs_only_where_they_give_the_same_transitions():
+    from train.native import native_residual_args
+
+    ok = [{"baselines.residual.ResidualOnController": {"base": "pid", "scale": 0.1}}]
+    assert native_residual_args("exo_gym/ExoKneeEHA-Harsh-v1", ok) == ({"base": "pid", "scale": 0.1}, "")
+    assert native_residual_args("Pendulum-v1", ok)[0] is None
+    assert "not exactly one" in native_residual_args(ENV_ID, [*ok, "gymnasium.wrappers.ClipAction"])[1]
+    assert "not exactly one" in native_residual_args(ENV_ID, None)[1]
+    assert "ClipAction" in native_residual_args(ENV_ID, ["gymnasium.wrappers.ClipAction"])[1]

@@ -34,7 +34,7 @@ default: &residual_sac
 
 exo_gym/ExoKneeEHA-v0: *residual_sac
 
-# Realistic and harsh tiers (issue 10 item 5): residual on blf-chain, the best scripted
+# Realistic and harsh tiers: residual on blf-chain, the best scripted
 # controller of both tiers. Authority from blf-chain's own actions (one 4000-tick episode):
 # realistic |a| ~0.04 (std 0.05, change over one 10-tick decision ~0.011) -> scale 0.02,
 # the shipped residual-sac-ftc recipe; harsh |a| ~0.16 (std 0.25, saturates 4 % of ticks,
@@ -51,6 +51,26 @@ exo_gym/ExoKneeEHA-Realistic-v0:
         decision_period: 10
 
 exo_gym/ExoKneeEHA-Harsh-v0:
+  <<: *residual_sac
+  n_timesteps: 120000
+  gamma: 0.95
+  env_wrapper:
+    - baselines.residual.ResidualOnController:
+        base: blf-chain
+        scale: 0.1
+        decision_period: 10
+
+# The v1 tiers: the same recipes as their v0 tiers.
+exo_gym/ExoKneeEHA-Realistic-v1:
+  <<: *residual_sac
+  n_timesteps: 120000
+  env_wrapper:
+    - baselines.residual.ResidualOnController:
+        base: blf-chain
+        scale: 0.02
+        decision_period: 10
+
+exo_gym/ExoKneeEHA-Harsh-v1:
   <<: *residual_sac
   n_timesteps: 120000
   gamma: 0.95
