@@ -47,7 +47,7 @@ PRETRAINED_DIR: Path = Path(__file__).resolve().parents[1] / "train" / "pretrain
 #: The zoo ``env_wrapper`` entry that marks a residual agent.
 RESIDUAL_WRAPPER = "baselines.residual.ResidualOnController"
 
-_ALGOS = {"ppo": "PPO", "sac": "SAC", "td3": "TD3", "a2c": "A2C", "ddpg": "DDPG", "dqn": "DQN"}
+_ALGOS = {"ppo": "PPO", "ppo_lag": "PPO", "sac": "SAC", "td3": "TD3", "a2c": "A2C", "ddpg": "DDPG", "dqn": "DQN"}
 _CONTRIB = {"tqc": "TQC", "trpo": "TRPO", "ars": "ARS", "crossq": "CrossQ", "ppo_lstm": "RecurrentPPO"}
 
 

@@ -150,7 +150,8 @@ class ExoKneeResidualSB3VecEnv(ExoKneeSB3VecEnv):
 
     The batched base controller runs at every control tick for all sub-envs in one
     call; the agent's residual is held for ``decision_period`` ticks; the reward is the
-    mean over the ticks until the sub-env's episode ended. A sub-env that ends within an
+    mean over the ticks until the sub-env's episode ended, and so is ``info["mean_cost"]``
+    (the fraction of those ticks that violated the bound). A sub-env that ends within an
     agent step keeps being integrated (unobserved) until the step is over, then is
     reset; its ``terminal_observation`` is the one at its last tick, with the base action on
     that observation appended, as :class:`exo_gym.wrappers.ResidualAction` gives it.
@@ -189,6 +190,7 @@ class ExoKneeResidualSB3VecEnv(ExoKneeSB3VecEnv):
         n = self.num_envs
         hold.hold(self._actions)
         total = np.zeros(n)
+        cost = np.zeros(n)
         ticks = np.zeros(n)
         done = np.zeros(n, dtype=bool)
         terminated = np.zeros(n, dtype=bool)
@@ -200,10 +202,12 @@ class ExoKneeResidualSB3VecEnv(ExoKneeSB3VecEnv):
             if any_done:
                 live = ~done
                 total[live] += b.reward[live]
+                cost[live] += b.info["cost"][live]
                 ticks[live] += 1
                 ended = live & e.ended()
             else:
                 total += b.reward
+                cost += b.info["cost"]
                 ticks += 1
                 ended = e.ended()
             if ended.any():
@@ -228,4 +232,6 @@ class ExoKneeResidualSB3VecEnv(ExoKneeSB3VecEnv):
         rewards = (total / ticks).astype(np.float32)
         idx = np.flatnonzero(done)
         infos = self._infos(done, done & ~terminated, terminal_obs[idx], None)
+        for info, c in zip(infos, (cost / ticks).tolist(), strict=True):
+            info["mean_cost"] = c
         return hold.extend(obs), rewards, done, infos

@@ -12,7 +12,8 @@ period: the base controller still runs at every control tick, the residual is he
 the ``decision_period`` ticks, and the agent's reward is the mean of the tick rewards
 (so it stays in the env's range [-0.01, 1]). An agent step ends early if the episode
 does. ``info`` carries ``base_action``, ``residual_action`` and ``applied_action`` of the
-last tick, and ``ticks`` (how many control periods the agent step lasted).
+last tick, ``ticks`` (how many control periods the agent step lasted) and ``mean_cost``
+(the mean of the ticks' ``cost``: the fraction of them that violated the bound).
 
 A residual of zero reproduces the base controller exactly, bit for bit.
 """
@@ -77,6 +78,7 @@ class ResidualAction(gym.Wrapper):
         hold = self._hold
         hold.hold(a_res)
         total = 0.0
+        cost = 0.0
         ticks = 0
         terminated = truncated = False
         info: dict[str, Any] = {}
@@ -85,6 +87,7 @@ class ResidualAction(gym.Wrapper):
             base_used = float(hold.base_action[0])
             obs, reward, terminated, truncated, info = self.env.step(applied)
             total += float(reward)
+            cost += float(info["cost"])
             ticks += 1
             hold.observe(obs)
             if terminated or truncated:
@@ -95,5 +98,6 @@ class ResidualAction(gym.Wrapper):
             residual_action=float(hold.residual[0]),
             applied_action=float(applied[0]),
             ticks=ticks,
+            mean_cost=cost / ticks,
         )
         return hold.extend(obs)[0], total / ticks, terminated, truncated, info

@@ -127,9 +127,20 @@ def _storage_path(storage: str) -> Path | None:
     return None
 
 
+def register_algos() -> None:
+    """Add exo-gym's algorithms to the zoo's table (``ppo_lag``: :class:`train.lagrangian.PPOLagrangian`)."""
+    from rl_zoo3.utils import ALGOS
+
+    from train.lagrangian import PPOLagrangian
+
+    ALGOS.setdefault("ppo_lag", PPOLagrangian)
+
+
 def _check(args: list[str]) -> None:
     """Refuse, in one line, what the zoo would answer with a page of usage, a traceback or a silent default."""
     from rl_zoo3.utils import ALGOS
+
+    register_algos()
 
     algo = _flag(args, ("--algo",), "sac")
     if algo not in ALGOS:

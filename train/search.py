@@ -128,9 +128,9 @@ def heartbeat_storage(storage: Any) -> Any:
 
 for _algo in ("sac", "tqc", "crossq"):
     hyperparams_opt.HYPERPARAMS_SAMPLER[_algo] = lambda t, a, n, x, _algo=_algo: sample_offpolicy(t, a, n, x, _algo)
-for _algo in ("ppo", "ppo_lstm"):
+for _algo in ("ppo", "ppo_lstm", "ppo_lag"):
     hyperparams_opt.HYPERPARAMS_SAMPLER[_algo] = sample_onpolicy
-for _algo in ("sac", "tqc", "crossq", "ppo", "ppo_lstm"):
+for _algo in ("sac", "tqc", "crossq", "ppo", "ppo_lstm", "ppo_lag"):
     hyperparams_opt.HYPERPARAMS_CONVERTER[_algo] = convert
 
 if not getattr(optuna.create_study, "_exo_gym", False):
