@@ -212,13 +212,53 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
 
 def cmd_compare(args: argparse.Namespace) -> int:
     """The ``compare`` command: methods of a benchmark against a base, paired by seed."""
+    from baselines import aggregate
     from baselines.paired import compare_methods, format_comparison, load_benchmark
 
-    rows = compare_methods(load_benchmark(args.benchmark), args.base, args.methods)
+    path = Path(args.benchmark)
+    if (path / "aggregate.json").is_file() or path.name == "aggregate.json":
+        result = aggregate.load(path)
+        names = [args.base, *(args.methods or [n for n in result["methods"] if n != args.base])]
+        unknown = [n for n in names if n not in result["methods"]]
+        if unknown:
+            raise ValueError(f"not in {path}: {unknown}; it holds {list(result['methods'])}")
+        result = {**result, "methods": {n: result["methods"][n] for n in names}}
+        summary = aggregate.summarise(result, args.base)
+        print(json.dumps(strict_json(summary), allow_nan=False) if args.json else aggregate.format_table(summary))
+        return 0
+    bench = load_benchmark(args.benchmark)
+    rows = compare_methods(bench, args.base, args.methods)
+    names = [args.base, *(r["method"] for r in rows)]
+    result = aggregate.from_benchmark(bench)
+    summary = aggregate.summarise({**result, "methods": {n: result["methods"][n] for n in names}}, args.base)
     if args.json:
-        print(json.dumps(strict_json(rows), allow_nan=False))
+        print(json.dumps(strict_json({"paired": rows, "aggregate": summary}), allow_nan=False))
     else:
         print(format_comparison(rows))
+        print()
+        print(aggregate.format_table(summary))
+    return 0
+
+
+def cmd_aggregate(args: argparse.Namespace) -> int:
+    """The ``aggregate`` command: learned methods over their training seeds, with rliable's statistics."""
+    from baselines import aggregate
+
+    methods: dict[str, list[Path]] = {}
+    for spec in args.method or []:
+        name, sep, patterns = spec.partition("=")
+        if not sep or not name or not patterns:
+            raise ValueError(f"--method {spec!r}: expected NAME=RUN_FOLDERS (a glob, or paths joined by ',')")
+        methods[name] = aggregate.collect(patterns.split(","))
+    if not methods and not args.controllers:
+        raise ValueError("nothing to aggregate: give --method NAME=RUN_FOLDERS and/or --controllers")
+    seeds = parse_seeds(args.seeds) if args.seeds else None
+    result = aggregate.evaluate_runs(args.tier, methods, args.controllers or [], seeds,
+                                     best=not args.last, max_steps=args.max_steps, progress=not args.quiet)  # fmt: skip
+    base = args.base if args.base in result["methods"] else None
+    paths = aggregate.write(result, args.out or f"out/aggregate/{result['tier']}", base)
+    print(paths["md"].read_text())
+    print(f"wrote {', '.join(str(p) for p in paths.values())}")
     return 0
 
 
@@ -262,7 +302,11 @@ def build_parser() -> argparse.ArgumentParser:
     _agent_options(e)
     e.set_defaults(func=cmd_evaluate)
     b = sub.add_parser("benchmark", help="every method on the tier's held-out benchmark seeds")
-    b.add_argument("--tier", default="random", help="protocol tier: paper, random, realistic, harsh, realistic-v1, harsh-v1 (default random)")
+    b.add_argument(
+        "--tier",
+        default="random",
+        help="protocol tier: paper, random, realistic, harsh, realistic-v1, harsh-v1 (default random)",
+    )
     b.add_argument("--seeds", default=None, help="'A-B' (default: the tier's benchmark seeds 1000-1099)")
     b.add_argument("--out", default=None, help="output directory (default: out/benchmark/<tier>)")
     b.add_argument("--controllers", nargs="+", default=None, help="subset of methods (default: all, see --list)")
@@ -277,6 +321,18 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--methods", nargs="+", default=None, help="methods to compare (default: all others)")
     c.add_argument("--json", action="store_true", help="print strict JSON instead of a markdown table")
     c.set_defaults(func=cmd_compare)
+    a = sub.add_parser("aggregate", help="learned methods over their training seeds: IQM, 95 %% intervals (rliable)")
+    a.add_argument("--tier", default="harsh-v1", help="protocol tier (default harsh-v1)")
+    a.add_argument("--method", action="append", default=None, metavar="NAME=RUNS",
+                   help="a learned method and its run folders (a glob, or paths joined by ','); repeat per method")  # fmt: skip
+    a.add_argument("--controllers", nargs="+", default=None, help="scripted controllers to include (one run each)")
+    a.add_argument("--base", default="blf-chain", help="the method P(improvement) is over (default blf-chain)")
+    a.add_argument("--seeds", default=None, help="'A-B' (default: the tier's benchmark seeds 1000-1099)")
+    a.add_argument("--max-steps", type=int, default=None, help="episode length (default: the protocol's 20000)")
+    a.add_argument("--last", action="store_true", help="each run's last model instead of its best_model.zip")
+    a.add_argument("--out", default=None, help="output directory (default: out/aggregate/<tier>)")
+    a.add_argument("--quiet", action="store_true", help="no progress bars")
+    a.set_defaults(func=cmd_aggregate)
     return parser
 
 

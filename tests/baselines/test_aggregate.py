@@ -1,0 +1,102 @@
+"""Results over training seeds (baselines.aggregate): rliable's statistics on known data."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+
+import numpy as np
+import pytest
+
+if importlib.util.find_spec("rliable") is None:
+    pytest.skip("needs the [train] extra (rliable)", allow_module_level=True)
+
+from baselines import aggregate
+from baselines.cli import main
+
+
+def _result(methods: dict[str, np.ndarray]) -> dict:
+    """An evaluate_runs-shaped result from runs x episodes violation fractions (RMSE = viol / 100 m)."""
+    out = {"tier": "harsh-v1", "seeds": list(range(1000, 1000 + next(iter(methods.values())).shape[1])), "methods": {}}
+    for n, v in methods.items():
+        out["methods"][n] = {
+            "runs": [f"{n}[{i}]" for i in range(len(v))],
+            "per_run": [[{"seed": 1000 + j, "violation_fraction": float(x), "rmse_m": float(x) / 100,
+                          "success": bool(x == 0), "terminated": False} for j, x in enumerate(row)] for row in v],
+        }  # fmt: skip
+    return out
+
+
+def test_the_vectorised_probability_of_improvement_is_rliables():
+    from rliable import metrics
+
+    rng = np.random.default_rng(0)
+    for nx, ny in ((5, 1), (3, 4), (1, 1)):
+        x = rng.integers(0, 4, (nx, 30)).astype(float)  # ties on purpose
+        y = rng.integers(0, 4, (ny, 30)).astype(float)
+        assert aggregate.probability_of_improvement(x, y) == pytest.approx(metrics.probability_of_improvement(x, y))
+    same = rng.random((3, 20))
+    assert aggregate.probability_of_improvement(same, same) == pytest.approx(0.5)
+
+
+def test_iqm_intervals_and_improvement_on_known_data():
+    rng = np.random.default_rng(1)
+    good = np.clip(0.1 + 0.02 * rng.standard_normal((5, 100)), 0, 1)
+    bad = np.clip(0.5 + 0.02 * rng.standard_normal((1, 100)), 0, 1)
+    s = aggregate.summarise(_result({"bad": bad, "good": good}), base="bad", reps=300)["methods"]
+    from scipy.stats import trim_mean
+
+    assert s["good"]["violation_fraction_iqm"] == pytest.approx(trim_mean(good, 0.25, axis=None))
+    lo, hi = s["good"]["violation_fraction_iqm_ci"]
+    assert lo < s["good"]["violation_fraction_iqm"] < hi and hi - lo < 0.02
+    assert s["bad"]["runs"] == 1 and s["bad"]["violation_fraction_iqm_ci"][1] > s["bad"]["violation_fraction_iqm_ci"][0]
+    assert s["good"]["p_improvement"] == pytest.approx(1.0) and s["good"]["p_improvement_ci"][0] > 0.99
+    worst = np.sort(good, axis=1)[:, -10:].mean()
+    assert s["good"]["rmse_cvar10_m"] == pytest.approx(worst / 100)
+    assert "p_improvement" not in s["bad"]
+
+
+def test_the_pair_interval_covers_a_coin_flip_and_is_narrow_for_a_clear_winner():
+    rng = np.random.default_rng(2)
+    a, b = rng.random((5, 100)), rng.random((5, 100))
+    lo, hi = aggregate.pair_interval(a, b, reps=400)
+    assert lo < 0.5 < hi
+    lo, hi = aggregate.pair_interval(a + 2.0, b, reps=100)
+    assert lo == hi == 1.0
+    with pytest.raises(ValueError, match="same tasks"):
+        aggregate.pair_interval(a, b[:, :50])
+
+
+def test_compare_gives_the_same_statistics_for_a_benchmark_and_an_aggregate(tmp_path, capsys):
+    rng = np.random.default_rng(3)
+    result = _result({"blf-chain": rng.random((1, 40)), "agent": rng.random((3, 40))})
+    (tmp_path / "aggregate.json").write_text(json.dumps({"evaluation": result}))
+    assert main(["compare", str(tmp_path), "--base", "blf-chain", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["methods"]["agent"]["runs"] == 3 and 0 <= summary["methods"]["agent"]["p_improvement"] <= 1
+    with pytest.raises(SystemExit) as exc:
+        main(["compare", str(tmp_path), "--base", "nosuch"])
+    assert exc.value.code == 2 and "['nosuch']" in capsys.readouterr().err
+
+
+def test_aggregate_refuses_what_it_cannot_run(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["aggregate", "--method", "no-equals-sign"])
+    assert exc.value.code == 2 and "NAME=RUN_FOLDERS" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["aggregate", "--method", f"x={tmp_path}/nothing_*"])
+    assert "no run folder matches" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["aggregate"])
+    assert "nothing to aggregate" in capsys.readouterr().err
+
+
+@pytest.mark.filterwarnings("ignore::DeprecationWarning")
+def test_aggregate_of_scripted_controllers_writes_table_json_and_profile(tmp_path, capsys):
+    out = tmp_path / "agg"
+    assert main(["aggregate", "--tier", "harsh-v1", "--controllers", "blf-chain", "pid", "--seeds", "1000-1003",
+                 "--max-steps", "200", "--out", str(out), "--quiet"]) == 0  # fmt: skip
+    text = capsys.readouterr().out
+    assert "| pid | 1 |" in text and "P(improvement over blf-chain)" in text
+    data = json.loads((out / "aggregate.json").read_text())
+    assert data["summary"]["methods"]["pid"]["episodes"] == 4 and (out / "profile.png").stat().st_size > 1000
