@@ -49,11 +49,13 @@ import time
 import numba as nb
 
 __all__ = [
+    "COMPILE_NOTICE_AFTER_S",
     "PARALLEL_THRESHOLD",
     "PROBE_EVERY",
     "PROBE_MAX",
     "BatchKernel",
     "BoundKernel",
+    "compilation_notice",
     "get_num_threads",
     "set_num_threads",
 ]
@@ -163,6 +165,7 @@ class BatchKernel:
         self._choices: dict[int, _Choice] = {}  # by batch size
         # whether each variant has run (so compiled) in this process: its first call is not timed
         self._ran = [False, False]
+        self._serial_seen = False  # whether the serial loop has been called (so compiled or loaded)
         # the thread count last given to numba, and from which Python thread (numba's setting is per thread)
         self._threads_set = 0
         self._thread = 0
@@ -173,10 +176,10 @@ class BatchKernel:
 
     def _run(self, n: int, args: tuple, rows, threaded):
         if n < PARALLEL_THRESHOLD:
-            return rows(0, n, *args)
+            return self._serial(n, args, rows)
         threads = _num_threads or get_num_threads()
         if threads < 2:
-            return rows(0, n, *args)
+            return self._serial(n, args, rows)
         choice = self._choices.get(n)
         if choice is None:
             choice = self._choices[n] = _Choice()
@@ -186,13 +189,25 @@ class BatchKernel:
             if self._threads_set != threads or threading.get_ident() != self._thread:
                 nb.set_num_threads(threads)
                 self._threads_set, self._thread = threads, threading.get_ident()
-            out = threaded(n, 4 * threads, *args)
+            if self._ran[1]:
+                out = threaded(n, 4 * threads, *args)
+            else:
+                with compilation_notice():
+                    out = threaded(n, 4 * threads, *args)
         else:
-            out = rows(0, n, *args)
+            out = self._serial(n, args, rows)
         if self._ran[v]:
             choice.record(v, time.perf_counter() - t0)
         else:
             self._ran[v] = True
+        return out
+
+    def _serial(self, n: int, args: tuple, rows):
+        if self._serial_seen:
+            return rows(0, n, *args)
+        with compilation_notice():  # the first call compiles (or loads) the loop
+            out = rows(0, n, *args)
+        self._serial_seen = True
         return out
 
     def bind(self, *args) -> BoundKernel:
@@ -225,15 +240,57 @@ class BoundKernel:
 
     def __init__(self, kernel: BatchKernel, args: tuple) -> None:
         self.kernel = kernel
-        kernel.rows(0, 0, *args)  # compiles (or loads) the serial overload for these types
+        with compilation_notice():
+            kernel.rows(0, 0, *args)  # compiles (or loads) the serial overload for these types
         self._rows = _entry_point(kernel.rows, (0, 0, *args))
         self._threaded = self._first_threaded
 
     def _first_threaded(self, n: int, chunks: int, *args):
-        out = self.kernel.threaded(n, chunks, *args)
+        with compilation_notice():
+            out = self.kernel.threaded(n, chunks, *args)
         self._threaded = _entry_point(self.kernel.threaded, (n, chunks, *args))
         return out
 
     def __call__(self, n: int, *args):
         """Run the loop over ``n`` rows (see :meth:`BatchKernel.__call__`)."""
         return self.kernel._run(n, args, self._rows, self._threaded)
+
+
+#: A first call that takes longer than this prints :data:`_COMPILE_NOTICE` (numba compiling).
+COMPILE_NOTICE_AFTER_S = 3.0
+_COMPILE_NOTICE = (
+    "exo-gym: compiling the numba kernels on first use (once per install and configuration; "
+    "1-3 minutes on 2 cores, then cached in __pycache__)"
+)
+_noticed = threading.Event()
+
+
+class compilation_notice:  # noqa: N801 - used as a context manager, like contextlib's
+    """Around a call that may compile: if it runs longer than :data:`COMPILE_NOTICE_AFTER_S`, print one line.
+
+    The line goes to stderr once per process, from a timer thread (numba's compiler is
+    Python code, so the timer runs while it works). A call that loads its kernels from
+    the cache, or is already compiled, returns before the timer fires and prints nothing.
+    """
+
+    __slots__ = ("_timer",)
+
+    def __enter__(self) -> compilation_notice:
+        self._timer = None
+        if not _noticed.is_set():
+            self._timer = threading.Timer(COMPILE_NOTICE_AFTER_S, _notice)
+            self._timer.daemon = True
+            self._timer.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._timer is not None:
+            self._timer.cancel()
+
+
+def _notice() -> None:
+    import sys
+
+    if not _noticed.is_set():
+        _noticed.set()
+        print(_COMPILE_NOTICE, file=sys.stderr, flush=True)

@@ -141,3 +141,22 @@ def test_bound_kernel_compiles_the_threaded_twin_only_when_it_first_runs(monkeyp
         assert bound(n, x, out) == n and np.array_equal(out, 2.0 * x)
     assert len(_double_threaded.overloads) == 1
     assert bound._threaded == _double_threaded.overloads[next(iter(_double_threaded.overloads))].entry_point
+
+
+def test_a_first_call_that_compiles_prints_one_line_and_a_fast_one_nothing(monkeypatch, capsys):
+    import threading
+    import time
+
+    from exo_gym import _jit
+
+    monkeypatch.setattr(_jit, "COMPILE_NOTICE_AFTER_S", 0.05)
+    monkeypatch.setattr(_jit, "_noticed", threading.Event())
+    with _jit.compilation_notice():
+        pass  # a call that loads from the cache: returns before the timer
+    time.sleep(0.15)
+    assert capsys.readouterr().err == ""
+    for _ in range(2):
+        with _jit.compilation_notice():
+            time.sleep(0.3)  # a call that compiles
+    err = capsys.readouterr().err
+    assert err.count("compiling the numba kernels on first use") == 1 and err.count("\n") == 1
