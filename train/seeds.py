@@ -65,9 +65,13 @@ def _storage(url: str) -> Any:
 def load_study(storage: str, name: str, n_seeds: int) -> optuna.Study:
     """The seed study, created with one enqueued trial per seed index if new (idempotent)."""
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    study = optuna.create_study(storage=_storage(storage), study_name=name, direction="maximize", load_if_exists=True)
+    store = _storage(storage)
+    try:  # creating a study is atomic in every storage: only its creator enqueues the seeds
+        study = optuna.create_study(storage=store, study_name=name, direction="maximize")
+    except optuna.exceptions.DuplicatedStudyError:
+        return optuna.load_study(storage=store, study_name=name)
     for k in range(n_seeds):
-        study.enqueue_trial({"seed_index": k}, skip_if_exists=True)
+        study.enqueue_trial({"seed_index": k})
     return study
 
 
@@ -105,10 +109,18 @@ def work(study: optuna.Study, n_seeds: int, base: int, folder: Path, algo: str, 
     done = 0
     while study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.WAITING,)):
         trial = study.ask()
-        if "fixed_params" not in study._storage.get_trial(trial._trial_id).system_attrs:  # another worker took the last waiting seed first
+        if (
+            "fixed_params" not in study._storage.get_trial(trial._trial_id).system_attrs
+        ):  # another worker took the last waiting seed first
             study.tell(trial, state=optuna.trial.TrialState.FAIL)
             break
         k = trial.suggest_int("seed_index", 0, max(n_seeds - 1, 0))
+        taken = optuna.trial.TrialState.RUNNING, optuna.trial.TrialState.COMPLETE
+        if any(
+            t.params.get("seed_index") == k and t.number != trial.number for t in study.get_trials(False, states=taken)
+        ):
+            study.tell(trial, state=optuna.trial.TrialState.FAIL)  # queued twice (by hand): train it once
+            continue
         seed, log_folder = seed_of(k, base), run_folder(folder, k)
         trial.set_user_attr("seed", seed)
         trial.set_user_attr("run", str(log_folder))
@@ -136,7 +148,7 @@ def work(study: optuna.Study, n_seeds: int, base: int, folder: Path, algo: str, 
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m train.seeds``: 0 when no seed is left, 1 if a run failed, 2 on a storage that cannot work."""
-    p = argparse.ArgumentParser(prog="python -m train.seeds", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="python -m train.seeds", description=__doc__.splitlines()[0], allow_abbrev=False)
     p.add_argument("--algo", default="ppo")
     p.add_argument("--env", required=True, help="an exo_gym env ID, e.g. exo_gym/ExoKneeEHA-Harsh-v1")
     p.add_argument("--seeds", type=int, default=5, help="number of training seeds (default 5)")
