@@ -266,7 +266,7 @@ def _ci(s: Mapping[str, Any], key: str, scale: float, digits: int) -> str:
     return f"{s[key] * scale:.{digits}f} [{lo * scale:.{digits}f}, {hi * scale:.{digits}f}]"
 
 
-def profile_figure(result: Mapping[str, Any], path: str | Path, title: str = "") -> Path:
+def profile_figure(result: Mapping[str, Any], path: str | Path, title: str = "", reps: int = REPS) -> Path:
     """Performance profiles of the in-bound fraction (rliable), with 95 % bands; saved to ``path``."""
     import matplotlib
 
@@ -277,7 +277,7 @@ def profile_figure(result: Mapping[str, Any], path: str | Path, title: str = "")
     names = list(result["methods"])
     scores = {n: 1.0 - score_matrix(result, n, "violation_fraction") for n in names}
     taus = np.linspace(0.0, 1.0, 101)
-    profiles, cis = library.create_performance_profile(scores, taus, reps=REPS)
+    profiles, cis = library.create_performance_profile(scores, taus, reps=reps)
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
     for n in names:
         ax.plot(taus, profiles[n], label=n)
@@ -295,11 +295,11 @@ def profile_figure(result: Mapping[str, Any], path: str | Path, title: str = "")
     return path
 
 
-def write(result: Mapping[str, Any], out: str | Path, base: str | None) -> dict[str, Path]:
+def write(result: Mapping[str, Any], out: str | Path, base: str | None, reps: int = REPS) -> dict[str, Path]:
     """``aggregate.json`` (the evaluation and the summary), ``aggregate.md`` and ``profile.png`` in ``out``."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    summary = summarise(result, base)
+    summary = summarise(result, base, reps=reps)
     (out / "aggregate.json").write_text(json.dumps({"evaluation": result, "summary": summary}, indent=1))
     text = (
         f"Tier `{result['tier']}`, {len(result['seeds'])} benchmark episodes per run; IQM and 95 % stratified "

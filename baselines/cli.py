@@ -256,7 +256,9 @@ def cmd_aggregate(args: argparse.Namespace) -> int:
     result = aggregate.evaluate_runs(args.tier, methods, args.controllers or [], seeds,
                                      best=not args.last, max_steps=args.max_steps, progress=not args.quiet)  # fmt: skip
     base = args.base if args.base in result["methods"] else None
-    paths = aggregate.write(result, args.out or f"out/aggregate/{result['tier']}", base)
+    if args.reps < 100:
+        raise ValueError(f"--reps {args.reps}: use at least 100 bootstrap resamples (default {aggregate.REPS})")
+    paths = aggregate.write(result, args.out or f"out/aggregate/{result['tier']}", base, reps=args.reps)
     print(paths["md"].read_text())
     print(f"wrote {', '.join(str(p) for p in paths.values())}")
     return 0
@@ -331,6 +333,7 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--max-steps", type=int, default=None, help="episode length (default: the protocol's 20000)")
     a.add_argument("--last", action="store_true", help="each run's last model instead of its best_model.zip")
     a.add_argument("--out", default=None, help="output directory (default: out/aggregate/<tier>)")
+    a.add_argument("--reps", type=int, default=2000, help="bootstrap resamples (default 2000)")
     a.add_argument("--quiet", action="store_true", help="no progress bars")
     a.set_defaults(func=cmd_aggregate)
     return parser

@@ -181,9 +181,7 @@ def _blf_chain(env: Any, **kw: Any) -> BLFController:
             "model_plant": nominal_hydraulics(config),
             "pressure_lag_s": 0.5 * sum(config.tier_config.pressure_lag_s),
         }
-    return BLFController(
-        env, **{**FTC_OPTIONS, **nominal_chain(config), **gains, **v1, "name": "blf-chain", **kw}
-    )
+    return BLFController(env, **{**FTC_OPTIONS, **nominal_chain(config), **gains, **v1, "name": "blf-chain", **kw})
 
 
 #: Name -> factory(env, **overrides). Other policies join the CLI and evaluation through

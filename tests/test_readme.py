@@ -45,3 +45,14 @@ def test_the_documented_exo_gym_commands_parse_as_written():
             parser.parse_args(words[1:])
         except SystemExit:
             raise AssertionError(f"{name}: {' '.join(words)} does not parse") from None
+
+
+def test_the_generated_tables_are_current():
+    """Every ``<!-- table: NAME -->`` block of the README and the docs equals what its JSON source renders."""
+    from baselines.tables import ROOT as TABLES_ROOT
+    from baselines.tables import update
+
+    assert TABLES_ROOT == ROOT
+    stale = {p.name: update(p, check=True) for p in [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]}
+    assert not any(stale.values()), f"run python -m baselines.tables: {stale}"
+    assert "<!-- table: v1-scripted -->" in (ROOT / "README.md").read_text()

@@ -95,7 +95,7 @@ def test_aggregate_refuses_what_it_cannot_run(tmp_path, capsys):
 def test_aggregate_of_scripted_controllers_writes_table_json_and_profile(tmp_path, capsys):
     out = tmp_path / "agg"
     assert main(["aggregate", "--tier", "harsh-v1", "--controllers", "blf-chain", "pid", "--seeds", "1000-1003",
-                 "--max-steps", "200", "--out", str(out), "--quiet"]) == 0  # fmt: skip
+                 "--max-steps", "200", "--out", str(out), "--quiet", "--reps", "200"]) == 0  # fmt: skip
     text = capsys.readouterr().out
     assert "| pid | 1 |" in text and "P(improvement over blf-chain)" in text
     data = json.loads((out / "aggregate.json").read_text())

@@ -1,0 +1,43 @@
+!!python/object/apply:collections.OrderedDict
+- - - batch_size
+    - 256
+  - - callback
+    - - train.callbacks.ResidualInit
+      - train.callbacks.ProtocolSeeds
+  - - clip_range
+    - 0.2
+  - - cost_budget
+    - 0.01
+  - - ent_coef
+    - 0.0
+  - - env_kwargs
+    - max_episode_steps: 4000
+  - - env_wrapper
+    - - baselines.residual.ResidualOnController:
+          base: blf-chain
+          decision_period: 10
+          scale: 0.05
+  - - gae_lambda
+    - 0.95
+  - - gamma
+    - 0.98
+  - - lagrangian_kd
+    - 0.0
+  - - lagrangian_ki
+    - 0.5
+  - - lagrangian_kp
+    - 1.0
+  - - learning_rate
+    - 0.0003
+  - - n_envs
+    - 16
+  - - n_epochs
+    - 5
+  - - n_steps
+    - 256
+  - - n_timesteps
+    - 600000
+  - - policy
+    - MlpPolicy
+  - - policy_kwargs
+    - dict(net_arch=[64, 64], log_std_init=-2.0)
