@@ -115,28 +115,22 @@ class BatchController:
             es = np.asarray(episode_start, dtype=np.bool_).reshape(-1)
             if es.shape != (n,):
                 raise ValueError(f"episode_start must have shape ({n},) for {n} observation(s), got {es.shape}")
-        if self._state.shape[0] != n:
-            self._allocate(n)
-        reset = self._reset
-        if es is not None:
-            reset |= es
-        self._run(obs, reset)
-        reset[:] = False
-        act = self._act.astype(np.float32)
+        act = self.predict_trusted(obs, es).astype(np.float32)
         return (act if single else act.reshape(n, 1)), state
 
-    def predict_trusted(self, observation: np.ndarray, episode_start: np.ndarray) -> np.ndarray:
+    def predict_trusted(self, observation: np.ndarray, episode_start: np.ndarray | None = None) -> np.ndarray:
         """:meth:`predict` without its input checks, for the engine's own observations.
 
         ``observation`` (N, 8) float32 or float64, finite (the engine makes every observation
-        finite); ``episode_start`` (N,) bool. Returns the actions (N,) float64 (a buffer:
-        copy to keep); the same numbers as :meth:`predict`, which casts them to float32.
+        finite); ``episode_start`` (N,) bool or None. Returns the actions (N,) float64 (a
+        buffer: copy to keep); the same numbers as :meth:`predict`, which casts them to float32.
         """
         n = observation.shape[0]
         if self._state.shape[0] != n:
             self._allocate(n)
         reset = self._reset
-        reset |= episode_start
+        if episode_start is not None:
+            reset |= episode_start
         self._run(observation, reset)
         reset[:] = False
         return self._act

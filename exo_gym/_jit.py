@@ -176,10 +176,10 @@ class BatchKernel:
 
     def _run(self, n: int, args: tuple, rows, threaded):
         if n < PARALLEL_THRESHOLD:
-            return self._serial(n, args, rows)
+            return rows(0, n, *args) if self._serial_seen else self._first_serial(n, args, rows)
         threads = _num_threads or get_num_threads()
         if threads < 2:
-            return self._serial(n, args, rows)
+            return rows(0, n, *args) if self._serial_seen else self._first_serial(n, args, rows)
         choice = self._choices.get(n)
         if choice is None:
             choice = self._choices[n] = _Choice()
@@ -195,16 +195,14 @@ class BatchKernel:
                 with compilation_notice():
                     out = threaded(n, 4 * threads, *args)
         else:
-            out = self._serial(n, args, rows)
+            out = rows(0, n, *args) if self._serial_seen else self._first_serial(n, args, rows)
         if self._ran[v]:
             choice.record(v, time.perf_counter() - t0)
         else:
             self._ran[v] = True
         return out
 
-    def _serial(self, n: int, args: tuple, rows):
-        if self._serial_seen:
-            return rows(0, n, *args)
+    def _first_serial(self, n: int, args: tuple, rows):
         with compilation_notice():  # the first call compiles (or loads) the loop
             out = rows(0, n, *args)
         self._serial_seen = True

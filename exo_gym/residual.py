@@ -43,9 +43,12 @@ class BaseController(Protocol):
 
 def combine(base: np.ndarray, residual: np.ndarray, scale: float, out: np.ndarray | None = None) -> np.ndarray:
     """``clip(base + scale * residual, -1, 1)``: the one rule of residual control."""
-    out = np.add(base, scale * residual, out=out)
-    # = np.clip(out, -1, 1) bit for bit (NaN included), at a fraction of np.clip's call cost
-    return np.minimum(np.maximum(out, -1.0, out=out), 1.0, out=out)
+    return _clip_unit(np.add(base, scale * residual, out=out))
+
+
+def _clip_unit(x: np.ndarray) -> np.ndarray:
+    """``np.clip(x, -1, 1, out=x)`` bit for bit (NaN included), at a fraction of np.clip's call cost."""
+    return np.minimum(np.maximum(x, -1.0, out=x), 1.0, out=x)
 
 
 def check_residual_args(scale: float, decision_period: int) -> tuple[float, int]:
@@ -148,12 +151,11 @@ class ResidualHold:
             self.residual[:] = r
         else:
             self.residual[np.asarray(mask, dtype=bool)] = r
-        self._scaled = self.scale * self.residual  # float32, as combine computes it
+        np.multiply(self.residual, self.scale, out=self._scaled)  # float32, as combine computes it
 
     def applied(self) -> np.ndarray:
         """``clip(a_base + scale * a_res, -1, 1)`` for every env, (n,) float32 (a buffer: copy to keep)."""
-        out = np.add(self.base_action, self._scaled, out=self._applied)  # = combine(base, residual, scale)
-        return np.minimum(np.maximum(out, -1.0, out=out), 1.0, out=out)
+        return _clip_unit(np.add(self.base_action, self._scaled, out=self._applied))  # = combine(...)
 
 
 class ResidualPolicy:
