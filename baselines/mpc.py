@@ -37,7 +37,7 @@ import numpy as np
 from baselines._base import BatchController, _finite, exo_env
 from exo_gym.params import ActuationParams, LimbParams
 
-__all__ = ["MPCController", "OracleMPC", "nominal_design"]
+__all__ = ["MPCController", "OracleMPC", "nominal_design", "nominal_plant"]
 
 
 def _mid(r: tuple[float, float]) -> float:
@@ -46,6 +46,10 @@ def _mid(r: tuple[float, float]) -> float:
 
 def nominal_design(config: Any) -> tuple[ActuationParams, LimbParams]:
     """The chain and wearer the MPC models: the tier's datasheet ranges at their nominal values.
+
+    On a v1 tier the wearer also has the midpoint stretch reflex (gain, threshold, time
+    constant); the voluntary resistance, whose window a controller cannot know, is left to
+    the estimator's lumped force.
 
     The delay is the range's upper end (measured on realistic seeds 1000-1001: a model delay of 2
     periods against true delays of 2 and 1 gave 0.036 and 0.089 mm RMS; a model delay of 1 lost
@@ -71,7 +75,36 @@ def nominal_design(config: Any) -> tuple[ActuationParams, LimbParams]:
         passive_scale=_mid(tc.passive_scale),
         hip_flexion_deg=_mid(tc.hip_flexion_deg),
     )
+    if getattr(config, "is_v1", False):
+        limb = dataclasses.replace(
+            limb,
+            reflex_gain_nm_s_per_rad=_mid(tc.reflex_gain_nm_s_per_rad),
+            reflex_threshold_rad_s=_mid(tc.reflex_threshold_rad_s),
+            reflex_tau_s=_mid(tc.reflex_tau_s),
+        )
     return act, limb
+
+
+def nominal_plant(config: Any) -> Any:
+    """The plant the MPC models: the configuration's, with a v1 tier's hydraulics and seals at their midpoints.
+
+    :func:`baselines.controllers.nominal_hydraulics` (supply and tank pressure, flow factor,
+    oil, air, hoses) plus the seal friction's midpoints (Coulomb force, breakaway ratio and
+    velocity). The configuration's nominal plant off v1.
+    """
+    from baselines.controllers import nominal_hydraulics
+
+    plant = nominal_hydraulics(config)
+    if plant is None:
+        return config.plant
+    tc = config.tier_config
+    fc = _mid(tc.coulomb_friction_n)
+    return dataclasses.replace(
+        plant,
+        coulomb_friction_n=fc,
+        breakaway_friction_n=fc * _mid(tc.breakaway_ratio),
+        breakaway_velocity_m_s=_mid(tc.breakaway_velocity_m_s),
+    )
 
 
 class _Compiled:
@@ -112,30 +145,30 @@ class _Compiled:
 _CACHE: dict[tuple, _Functions] = {}
 
 
-def _functions(config: Any, chain: bool, delay: int) -> _Functions:
+def _functions(config: Any, chain: bool, delay: int, v1: bool = False) -> _Functions:
     """The compiled functions of one model structure, built once per process."""
-    key = (repr(config), chain, delay)
+    key = (repr(config), chain, delay, v1)
     if key not in _CACHE:
-        _CACHE[key] = _Functions(config, chain, delay)
+        _CACHE[key] = _Functions(config, chain, delay, v1)
     return _CACHE[key]
 
 
 class _Functions:
     """The model's period in scaled, augmented coordinates with its Jacobians (built once, compiled)."""
 
-    def __init__(self, config: Any, chain: bool, delay: int) -> None:
+    def __init__(self, config: Any, chain: bool, delay: int, v1: bool = False) -> None:
         import casadi as ca
 
         from exo_gym.symbolic import SymbolicModel
 
-        m = SymbolicModel(config, chain=chain, input_delay_steps=delay)
+        m = SymbolicModel(config, chain=chain, input_delay_steps=delay, v1=v1)
         self.model = m
         self.dt = m.dt
         nx, n_p = m.nx, m.n_p
         at = {n: i for i, n in enumerate(m.param_names)}
         self.i_force, self.i_h, self.i_delta = at["sig.fe_n[0]"], at["fault.h"], at["fault.delta"]
-        # scaled coordinates: mm, cm/s, MPa, valve units / 100; force / 10 N, h, delta / 10
-        sx = [1e-3, 1e-2, 1e6, 1e6] + ([100.0] * (1 + delay) if chain else [])
+        # scaled coordinates: mm, cm/s, MPa, valve units / 100, the reflex in rad/s; force / 10 N, h, delta / 10
+        sx = [1e-3, 1e-2, 1e6, 1e6] + ([100.0] * (1 + delay) if chain else []) + ([1.0] if v1 else [])
         self.sx = np.array(sx)
         self.sz = np.array(sx + [10.0, 1.0, 10.0])
         nz = nx + 3
@@ -268,13 +301,16 @@ class MPCController(BatchController):
         if model_delay_steps is not None:
             self.act_nom = dataclasses.replace(self.act_nom, input_delay_steps=int(model_delay_steps))
         self.chain = self.config.tier_config is not None
+        self.v1 = bool(getattr(self.config, "is_v1", False))
         self.delay = int(self.act_nom.input_delay_steps)
-        self._fn = _functions(self.config, self.chain, self.delay)
+        self._fn = _functions(self.config, self.chain, self.delay, self.v1)
         m = self._fn.model
         # the dead band is inverted on the output (its flat zone would give the linearisation a zero gain)
         self._db_comp = self.act_nom.valve_deadband_frac * self.u_max
         self._i_db = m.param_names.index("act.valve_deadband_frac")
-        self._p_nom = m.nominal_params(dataclasses.replace(self.act_nom, valve_deadband_frac=0.0), self.limb_nom)
+        self._p_nom = m.nominal_params(
+            dataclasses.replace(self.act_nom, valve_deadband_frac=0.0), self.limb_nom, plant=nominal_plant(self.config)
+        )
         self.constraint_from = self.delay + 2 if constraint_from is None else int(constraint_from)
         tc = self.config.tier_config
         nx, nz = self._fn.nx, self._fn.nz
@@ -283,7 +319,9 @@ class MPCController(BatchController):
         q[:4] = [q_position_m, q_velocity_m_s, q_pressure_pa, q_pressure_pa]
         if self.chain:
             q[4] = 1.0  # the spool: lag and dead band differ from the nominal ones
-            q[5:nx] = 1e-6  # the buffer holds the controller's own past commands
+            q[5 : 5 + self.delay] = 1e-6  # the buffer holds the controller's own past commands
+        if self.v1:
+            q[nx - 1] = 0.05  # the reflex [rad/s]: the wearer's gain and threshold differ from the nominal ones
         q[nx:] = [q_force_n, q_h, q_delta]
         self._Q = np.diag((q / sz) ** 2)
         if tc is None:
@@ -298,7 +336,9 @@ class MPCController(BatchController):
         p0[:4] = [5e-6, 0.01, 2e5, 2e5]
         if self.chain:
             p0[4] = 20.0
-            p0[5:nx] = 1e-3
+            p0[5 : 5 + self.delay] = 1e-3
+        if self.v1:
+            p0[nx - 1] = 0.1
         p0[nx:] = [50.0, 0.05, 2.0]
         self._P0 = np.diag((p0 / sz) ** 2)
         # the condensed QP's constant parts
@@ -476,14 +516,10 @@ class OracleMPC(MPCController):
             r.update(a=np.zeros(self.horizon), u_last=0.0)
         b = self._env._engine.b
         d = int(b.act[i]["input_delay_steps"]) if self.chain else 0
-        fn = _functions(self.config, self.chain, d)
+        fn = _functions(self.config, self.chain, d, self.v1)
         k = int(b.k[i])
         p = fn.model.params_from_env(self._env, i)
-        st = b.state[i]
-        x0 = [st["y_m"], st["v_m_s"], st["p1_pa"], st["p2_pa"]]
-        if self.chain:
-            n = st["u_hist"].shape[0]
-            x0 += [st["valve"]] + [st["u_hist"][(k - j) % n] if k - j >= 0 else 0.0 for j in range(1, d + 1)]
+        x0 = fn.model.state_from_env(self._env, i)
         z0 = np.concatenate([np.asarray(x0) / fn.sx, [p[fn.i_force] / 10.0, p[fn.i_h], p[fn.i_delta] / 10.0]])
         width = p[self._i_db] * self.u_max
         p[self._i_db] = 0.0
