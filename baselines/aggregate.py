@@ -142,6 +142,64 @@ def from_benchmark(bench: Mapping[str, Any]) -> dict[str, Any]:
     return {"tier": bench.get("tier"), "seeds": list(bench.get("seeds", [])), "max_steps": None, "methods": methods}
 
 
+def from_evaluations(name: str, paths: Sequence[str | Path]) -> dict[str, Any]:
+    """One run of ``name`` from ``exo-gym evaluate --json`` outputs (e.g. seed ranges run in parallel processes).
+
+    The files' episodes are joined and sorted by seed; they must be of one tier and one
+    episode length, and no seed may appear twice.
+    """
+    rows: list[dict[str, Any]] = []
+    tiers, steps = set(), set()
+    for path in paths:
+        p = Path(path)
+        if not p.is_file():
+            raise FileNotFoundError(f"no evaluation file {path}")
+        try:
+            data = json.loads(p.read_text(encoding="utf-8"))
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"{p} is not JSON (exo-gym evaluate --json writes it): {exc}") from None
+        if not isinstance(data, Mapping) or "per_seed" not in data:
+            raise ValueError(f"{p} is not an evaluation (exo-gym evaluate --json writes it): no 'per_seed' list")
+        tiers.add(data.get("tier", data.get("scenario")))
+        steps.add(data.get("max_steps"))
+        rows += [_episode(r) for r in data["per_seed"]]
+    if len(tiers) > 1 or len(steps) > 1:
+        raise ValueError(f"{name}: the evaluation files mix tiers {sorted(map(str, tiers))} or lengths {sorted(map(str, steps))}")
+    seeds = [r["seed"] for r in rows]
+    if len(set(seeds)) != len(seeds):
+        raise ValueError(f"{name}: a seed appears in more than one evaluation file")
+    rows.sort(key=lambda r: r["seed"])
+    return {
+        "tier": tiers.pop(),
+        "seeds": sorted(seeds),
+        "max_steps": steps.pop(),
+        "methods": {name: {"runs": [str(p) for p in paths], "per_run": [rows]}},
+    }
+
+
+def _length(max_steps: Any) -> int:
+    """An evaluation's episode length: None is the protocol's."""
+    from baselines.protocol import EPISODE_STEPS
+
+    return EPISODE_STEPS if max_steps is None else int(max_steps)
+
+
+def merge(first: Mapping[str, Any], second: Mapping[str, Any]) -> dict[str, Any]:
+    """The methods of two evaluations on the same tier and seeds in one (a method in both is an error)."""
+    if first["tier"] != second["tier"] or list(first["seeds"]) != list(second["seeds"]):
+        raise ValueError(
+            f"cannot merge evaluations of {first['tier']} on {len(first['seeds'])} seeds and {second['tier']} on "
+            f"{len(second['seeds'])} seeds: the tier and the seeds must be the same"
+        )
+    steps = {_length(first.get("max_steps")), _length(second.get("max_steps"))}
+    if len(steps) > 1:
+        raise ValueError(f"cannot merge evaluations of different episode lengths {sorted(steps)}")
+    both = set(first["methods"]) & set(second["methods"])
+    if both:
+        raise ValueError(f"methods in both evaluations: {sorted(both)}")
+    return {**first, "methods": {**first["methods"], **second["methods"]}}
+
+
 def load(path: str | Path) -> dict[str, Any]:
     """An ``aggregate.json`` (or its folder) in :func:`evaluate_runs`' form."""
     p = Path(path)
@@ -250,10 +308,13 @@ def format_table(summary: Mapping[str, Any]) -> str:
         if base
         else "| method | runs | violation fraction, IQM [95 % CI] | RMS error, IQM [mm] | CVaR-10 RMS [mm] | success |"
     )
+    from baselines.policies import PRIVILEGED
+
     lines = [head, "|---" * (head.count("|") - 1) + "|"]
     for n, s in summary["methods"].items():
         ci = lambda key, scale=1.0, digits=3, s=s: _ci(s, key, scale, digits)  # noqa: E731
-        cells = [n, str(s["runs"]), ci("violation_fraction_iqm"), ci("rmse_m_iqm", 1e3), ci("rmse_cvar10_m", 1e3),
+        label = f"{n} (privileged: a bound, not a method)" if n in PRIVILEGED else n
+        cells = [label, str(s["runs"]), ci("violation_fraction_iqm"), ci("rmse_m_iqm", 1e3), ci("rmse_cvar10_m", 1e3),
                  ci("success_rate", 1.0, 2)]  # fmt: skip
         if base:
             cells.append("–" if n == base else ci("p_improvement", 1.0, 2))

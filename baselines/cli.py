@@ -250,11 +250,31 @@ def cmd_aggregate(args: argparse.Namespace) -> int:
         if not sep or not name or not patterns:
             raise ValueError(f"--method {spec!r}: expected NAME=RUN_FOLDERS (a glob, or paths joined by ',')")
         methods[name] = aggregate.collect(patterns.split(","))
-    if not methods and not args.controllers:
-        raise ValueError("nothing to aggregate: give --method NAME=RUN_FOLDERS and/or --controllers")
-    seeds = parse_seeds(args.seeds) if args.seeds else None
-    result = aggregate.evaluate_runs(args.tier, methods, args.controllers or [], seeds,
-                                     best=not args.last, max_steps=args.max_steps, progress=not args.quiet)  # fmt: skip
+    files: dict[str, list[str]] = {}
+    for spec in args.evaluation or []:
+        name, sep, paths = spec.partition("=")
+        if not sep or not name or not paths:
+            raise ValueError(f"--evaluation {spec!r}: expected NAME=FILE (exo-gym evaluate --json output; files joined by ',')")
+        files[name] = paths.split(",")
+    if not methods and not args.controllers and not files:
+        raise ValueError("nothing to aggregate: give --method NAME=RUN_FOLDERS, --controllers and/or --evaluation")
+    previous = aggregate.load(args.add_to) if args.add_to else None
+    if previous is not None and (args.seeds or args.max_steps is not None or args.tier is not None):
+        raise ValueError(
+            f"--add-to {args.add_to}: its tier ({previous['tier']}), seeds and episode length are used; "
+            "do not give --tier, --seeds or --max-steps with it"
+        )
+    tier = previous["tier"] if previous else (args.tier or "harsh-v1")
+    seeds = previous["seeds"] if previous else (parse_seeds(args.seeds) if args.seeds else None)
+    max_steps = previous.get("max_steps") if previous else args.max_steps
+    result = previous
+    if methods or args.controllers:
+        new = aggregate.evaluate_runs(tier, methods, args.controllers or [], seeds,
+                                      best=not args.last, max_steps=max_steps, progress=not args.quiet)  # fmt: skip
+        result = new if result is None else aggregate.merge(result, new)
+    for name, paths in files.items():
+        one = aggregate.from_evaluations(name, paths)
+        result = one if result is None else aggregate.merge(result, one)
     base = args.base if args.base in result["methods"] else None
     if args.reps < 100:
         raise ValueError(f"--reps {args.reps}: use at least 100 bootstrap resamples (default {aggregate.REPS})")
@@ -324,7 +344,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--json", action="store_true", help="print strict JSON instead of a markdown table")
     c.set_defaults(func=cmd_compare)
     a = sub.add_parser("aggregate", help="learned methods over their training seeds: IQM, 95 %% intervals (rliable)")
-    a.add_argument("--tier", default="harsh-v1", help="protocol tier (default harsh-v1)")
+    a.add_argument("--tier", default=None, help="protocol tier (default harsh-v1)")
     a.add_argument("--method", action="append", default=None, metavar="NAME=RUNS",
                    help="a learned method and its run folders (a glob, or paths joined by ','); repeat per method")  # fmt: skip
     a.add_argument("--controllers", nargs="+", default=None, help="scripted controllers to include (one run each)")
@@ -335,6 +355,10 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--out", default=None, help="output directory (default: out/aggregate/<tier>)")
     a.add_argument("--reps", type=int, default=2000, help="bootstrap resamples (default 2000)")
     a.add_argument("--quiet", action="store_true", help="no progress bars")
+    a.add_argument("--add-to", default=None, metavar="AGGREGATE",
+                   help="an earlier aggregate.json (or its folder): keep its methods, evaluate only the new ones")  # fmt: skip
+    a.add_argument("--evaluation", action="append", default=None, metavar="NAME=FILE",
+                   help="a one-run method from 'exo-gym evaluate --json' output (files joined by ','); repeatable")  # fmt: skip
     a.set_defaults(func=cmd_aggregate)
     return parser
 

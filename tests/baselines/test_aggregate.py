@@ -100,3 +100,47 @@ def test_aggregate_of_scripted_controllers_writes_table_json_and_profile(tmp_pat
     assert "| pid | 1 |" in text and "P(improvement over blf-chain)" in text
     data = json.loads((out / "aggregate.json").read_text())
     assert data["summary"]["methods"]["pid"]["episodes"] == 4 and (out / "profile.png").stat().st_size > 1000
+
+
+@pytest.mark.filterwarnings("ignore::DeprecationWarning")
+def test_add_to_and_evaluation_files_extend_an_aggregate(tmp_path, capsys):
+    """--add-to keeps an aggregate's runs; --evaluation joins `evaluate --json` files (split seeds) as one run."""
+    base = ["--seeds", "1000-1003", "--max-steps", "60", "--quiet", "--reps", "200"]
+    assert main(["aggregate", "--tier", "harsh-v1", "--controllers", "pid", "--out", str(tmp_path / "a"), *base]) == 0
+    direct = tmp_path / "direct"
+    assert main(["aggregate", "--tier", "harsh-v1", "--controllers", "blf-chain", "--out", str(direct), *base]) == 0
+    capsys.readouterr()
+    for part, seeds in (("x", "1000-1001"), ("y", "1002-1003")):
+        assert main(["evaluate", "--controller", "blf-chain", "--tier", "harsh-v1", "--seeds", seeds,
+                     "--max-steps", "60", "--json", "--quiet"]) == 0  # fmt: skip
+        (tmp_path / f"{part}.json").write_text(capsys.readouterr().out)
+    capsys.readouterr()
+    files = f"blf-chain={tmp_path / 'y.json'},{tmp_path / 'x.json'}"
+    out = tmp_path / "b"
+    assert main(["aggregate", "--add-to", str(tmp_path / "a"), "--evaluation", files, "--out", str(out),
+                 "--quiet", "--reps", "200"]) == 0  # fmt: skip
+    merged = json.loads((out / "aggregate.json").read_text())["evaluation"]
+    alone = json.loads((direct / "aggregate.json").read_text())["evaluation"]
+    assert list(merged["methods"]) == ["pid", "blf-chain"]
+    assert merged["methods"]["blf-chain"]["per_run"] == alone["methods"]["blf-chain"]["per_run"]  # seed order restored
+    assert merged["methods"]["pid"] == json.loads((tmp_path / "a" / "aggregate.json").read_text())["evaluation"]["methods"]["pid"]  # fmt: skip
+    capsys.readouterr()
+    # refusals: other seeds, a method twice, options the earlier aggregate fixes, a file that is no evaluation
+    with pytest.raises(SystemExit):
+        main(["aggregate", "--add-to", str(out), "--evaluation", f"x={tmp_path / 'x.json'}", "--quiet"])
+    assert "the tier and the seeds must be the same" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["aggregate", "--add-to", str(out), "--evaluation", files, "--quiet"])
+    assert "methods in both" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["aggregate", "--add-to", str(out), "--tier", "harsh-v1", "--controllers", "pid", "--quiet"])
+    assert "do not give --tier" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["aggregate", "--evaluation", f"z={out / 'aggregate.json'}", "--quiet"])
+    assert "is not an evaluation" in capsys.readouterr().err
+
+
+def test_the_table_labels_a_privileged_bound():
+    rng = np.random.default_rng(4)
+    s = aggregate.summarise(_result({"blf-chain": rng.random((1, 20)), "oracle": rng.random((1, 20))}), "blf-chain", 100)
+    assert "| oracle (privileged: a bound, not a method) | 1 |" in aggregate.format_table(s)
