@@ -152,6 +152,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         reference=reference,
         progress=not args.quiet,
         batch_size=args.batch_size,
+        shield=args.shield,
         **_residual_options(args),
     )
     if args.json:
@@ -162,6 +163,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             v = res[key]
             missing = v is None or (isinstance(v, float) and math.isnan(v))  # e.g. score with --reference none
             print(f"  {key:22s} {'-' if missing else format(v, '.6g')}")
+        if args.shield is not None:
+            print(f"  {'shield_intervention_rate':22s} {res['shield_intervention_rate']:.4g}")
         print(f"  {'wall_clock_s':22s} {res['wall_clock_s']:.3g}")
     return 0
 
@@ -318,6 +321,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--seeds", default=None, help="'A-B' (inclusive) or 'A' (default: the tier's benchmark seeds 1000-1099)"
     )
     e.add_argument("--max-steps", type=int, default=None, help="episode length in control periods (default 20000)")
+    e.add_argument("--shield", default=None, choices=("mpc",),
+                   help="a safety filter around the policy (mpc: the predictive filter of baselines.shield)")  # fmt: skip
     e.add_argument("--reference", default="blf-ftc", help="policy the score is normalised to ('none': no score)")
     e.add_argument("--json", action="store_true", help="print one strict-JSON object (aggregates and per-seed list)")
     e.add_argument("--quiet", action="store_true", help="no progress bar")

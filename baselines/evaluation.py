@@ -238,6 +238,7 @@ def evaluate(
     env_kwargs: Mapping[str, Any] | None = None,
     keep_records: bool | Iterable[int] = False,
     torch_threads: int | None = 1,
+    shield: str | None = None,
 ) -> dict[str, Any]:
     """Evaluate ``policy`` on ``seeds`` of ``tier``: aggregates and per-seed metrics.
 
@@ -263,6 +264,8 @@ def evaluate(
         keep_records: also return the per-seed records (``records``): True for all, or
             the seeds whose records to keep (copied out of the batch buffers).
         torch_threads: torch's intra-op threads during the run (None: leave as is).
+        shield: a safety filter around the policy (:mod:`baselines.shield`, ``"mpc"``); the
+            result then also holds ``shield`` and ``shield_intervention_rate``.
 
     Returns:
         ``{"policy", "tier", "scenario", "seeds", "max_steps", "protocol", "reference",
@@ -287,6 +290,11 @@ def evaluate(
     keep = keep_records if isinstance(keep_records, bool) else {int(k) for k in keep_records}
     if isinstance(reference, str):
         check_policy_spec(reference, "reference")  # a typo fails now, not after the run
+    if shield is not None:
+        from baselines.shield import SHIELDS
+
+        if shield not in SHIELDS:
+            raise ValueError(f"unknown shield {shield!r}; valid choices are {sorted(SHIELDS)}")
     t0 = time.perf_counter()
     chunks = _chunks(seed_list, int(batch_size))
     builder = _make_vec(t.scenario, len(chunks[0]), int(steps), env_kwargs)
@@ -297,6 +305,14 @@ def evaluate(
     except BaseException:
         builder.close()
         raise
+    if shield is not None:
+        from baselines.shield import make_shield
+
+        if getattr(pol, "privileged", False):
+            builder.close()
+            raise ValueError(f"shield {shield!r}: the policy {label!r} is privileged (a bound); shield a method")
+        pol = make_shield(shield, pol, builder)
+        label = f"{label}+shield"
     label = name or label
     bar = None
     if progress:
@@ -360,6 +376,9 @@ def evaluate(
         **aggregate(per_seed, ref_per),
         "per_seed": per_seed,
     }
+    if shield is not None:
+        out["shield"] = shield
+        out["shield_intervention_rate"] = pol.intervention_rate
     if keep:
         out["records"] = records
     return out

@@ -1,0 +1,98 @@
+"""The predictive safety filter (baselines.shield): it saves a reckless policy, passes a certified one, refuses misuse."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("casadi", reason="baselines.shield needs casadi (pip install 'exo-gym[mpc]')")
+pytest.importorskip("daqp", reason="baselines.shield needs daqp (pip install 'exo-gym[mpc]')")
+
+from baselines.controllers import make_controller  # noqa: E402
+from baselines.evaluation import evaluate  # noqa: E402
+from baselines.shield import SafetyFilter, make_shield  # noqa: E402
+from exo_gym.env import ExoKneeEHAEnv  # noqa: E402
+
+
+class _Open:
+    """Opens the valve fully, always: the rod runs into the bound within a few ms."""
+
+    name = "open"
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):  # noqa: ANN001, ANN201
+        obs = np.asarray(obs)
+        return np.ones(obs.shape[:-1] + (1,), dtype=np.float32), state
+
+
+class _Recorder:
+    """Records what the wrapped controller proposed."""
+
+    def __init__(self, inner) -> None:  # noqa: ANN001
+        self.inner, self.name, self.proposed = inner, inner.name, []
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):  # noqa: ANN001, ANN201
+        a, s = self.inner.predict(obs, episode_start=episode_start)
+        self.proposed.append(np.array(a, dtype=np.float64).ravel())
+        return a, s
+
+
+def _run(env: ExoKneeEHAEnv, policy, steps: int) -> tuple[list[float], list[float], bool]:  # noqa: ANN001
+    obs, _ = env.reset(seed=1000)
+    errors, actions = [], []
+    for _ in range(steps):
+        a, _ = policy.predict(obs)
+        obs, _, term, _, info = env.step(a)
+        errors.append(info["error"])
+        actions.append(float(np.ravel(a)[0]))
+        if term:
+            return errors, actions, True
+    return errors, actions, False
+
+
+def test_the_filter_keeps_a_reckless_policy_inside_the_bound() -> None:
+    """realistic-v1: a fully open valve terminates within 0.02 s; filtered, it is held near the bound for 0.25 s."""
+    env = ExoKneeEHAEnv("realistic-v1")
+    _, _, terminated = _run(env, _Open(), 500)
+    assert terminated
+    shield = SafetyFilter(env, _Open())
+    errors, _, terminated = _run(env, shield, 500)
+    assert not terminated
+    assert np.max(np.abs(errors)) < 3.0 * env.k_c  # held near the bound (measured: 1.4 mm = 2.8 k_c at most)
+    assert shield.intervention_rate > 0.9
+
+
+def test_a_certified_action_passes_unchanged() -> None:
+    """blf-chain on realistic-v1 holds the bound: the filter passes its action bit for bit in most periods."""
+    env = ExoKneeEHAEnv("realistic-v1")
+    rec = _Recorder(make_controller("blf-chain", env))
+    shield = SafetyFilter(env, rec)
+    _, actions, terminated = _run(env, shield, 400)
+    assert not terminated
+    proposed = np.concatenate(rec.proposed).astype(np.float32)
+    same = np.asarray(actions, dtype=np.float32) == proposed
+    assert same.mean() >= 1.0 - shield.intervention_rate - 1e-9
+    assert same.mean() > 0.8
+    assert shield.periods == 400
+
+
+def test_the_filter_refuses_misuse() -> None:
+    env = ExoKneeEHAEnv("realistic-v1")
+    pid = make_controller("pid", env)
+    with pytest.raises(ValueError, match="margin"):
+        SafetyFilter(env, pid, margin=1.5)
+    with pytest.raises(ValueError, match="margin"):
+        SafetyFilter(env, pid, margin=0.0)
+    with pytest.raises(TypeError, match="predict"):
+        SafetyFilter(env, object())
+    with pytest.raises(ValueError, match="unknown shield"):
+        make_shield("cbf", pid, env)
+    with pytest.raises(ValueError, match="unknown shield"):
+        evaluate("pid", "realistic-v1", [1000], max_steps=5, shield="nosuch", reference=None)
+    with pytest.raises(ValueError, match="privileged"):
+        evaluate("oracle", "realistic-v1", [1000], max_steps=5, shield="mpc", reference=None)
+
+
+def test_evaluate_reports_the_intervention_rate() -> None:
+    res = evaluate("pid", "realistic-v1", [1000], max_steps=200, shield="mpc", reference=None)
+    assert res["policy"] == "pid+shield" and res["shield"] == "mpc"
+    assert 0.0 <= res["shield_intervention_rate"] <= 1.0
