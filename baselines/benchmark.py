@@ -132,6 +132,7 @@ def run_benchmark(
     progress: bool = True,
     batch_size: int = 128,
     log: Callable[[str], None] | None = None,
+    shield: str | None = None,
 ) -> dict[str, Any]:
     """Evaluate ``methods`` on ``tier`` and write the outputs into ``out``.
 
@@ -145,6 +146,9 @@ def run_benchmark(
         progress: tqdm bars over env-steps.
         batch_size: seeds per vector env.
         log: called with one line per finished method (e.g. ``print``).
+        shield: a safety filter (:mod:`baselines.shield`, ``"mpc"``): each method that is
+            not privileged is also evaluated inside it, as ``"<method>+shield"`` (its
+            intervention rate in the summary).
 
     Returns:
         ``{"summary", "table", "payload", "paths"}``.
@@ -156,8 +160,20 @@ def run_benchmark(
     steps = t.episode_steps if max_steps is None else int(max_steps)
     if methods is None:
         methods = tier_methods(t.name)
-    specs = [(m, m) if isinstance(m, str) else m for m in methods]
-    names = [label for label, _ in specs]
+    specs = [(m, m, None) if isinstance(m, str) else (*m, None) for m in methods]
+    if shield is not None:
+        from baselines.policies import PRIVILEGED
+        from baselines.shield import SHIELDS
+
+        if shield not in SHIELDS:
+            raise ValueError(f"unknown shield {shield!r}; valid choices are {sorted(SHIELDS)}")
+        shielded = [
+            (f"{label}+shield", spec, shield)
+            for label, spec, _ in specs
+            if not (isinstance(spec, str) and spec in PRIVILEGED) and not getattr(spec, "privileged", False)
+        ]
+        specs = specs + shielded
+    names = [label for label, _, _ in specs]
     if len(set(names)) != len(names):
         raise ValueError(f"method names must be unique, got {names}")
     common = {"tier": t.name, "seeds": seed_list, "max_steps": steps, "batch_size": batch_size}
@@ -183,19 +199,28 @@ def run_benchmark(
     summary: dict[str, dict[str, Any]] = {}
     per_seed: dict[str, list] = {}
     fault_records: dict[str, dict[str, Any]] = {}
-    for label, spec in specs:
-        if label == REFERENCE and spec == REFERENCE:
+    for label, spec, shield_name in specs:
+        if label == REFERENCE and spec == REFERENCE and shield_name is None:
             res = dict(reference)
             res.update(score=1.0, reference=REFERENCE)
         else:
             res = evaluate(
-                spec, **common, name=label, reference=reference["per_seed"], progress=progress, keep_records=keep
+                spec,
+                **common,
+                name=label,
+                reference=reference["per_seed"],
+                progress=progress,
+                keep_records=keep,
+                shield=shield_name,
             )
             res["reference"] = REFERENCE
         if pick is not None:
             fault_records[label] = next(r for r in res["records"] if r["seed"] == pick[0])
         s = summarise(res)
         s["budget"] = _budget(label)
+        if shield_name is not None:  # the wrapped method's budget, filtered
+            base = _budget(spec if isinstance(spec, str) else label[: -len("+shield")])
+            s["budget"] = f"{base} + shield ({res['shield_intervention_rate']:.1%} of periods filtered)"
         summary[label] = s
         per_seed[label] = res["per_seed"]
         if log is not None:

@@ -207,6 +207,7 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
         progress=not args.quiet,
         batch_size=args.batch_size,
         log=None if args.quiet else (lambda line: print(line, file=sys.stderr)),
+        shield=args.shield,
     )
     print(res["table"])
     print(f"\nwrote {', '.join(p.name for p in res['paths'].values())} in {out}")
@@ -339,6 +340,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--controllers", nargs="+", default=None, help="subset of methods (default: all, see --list)")
     b.add_argument("--agent", nargs="+", default=None, help="your own agents: SB3 zips or run folders, added")
     b.add_argument("--max-steps", type=int, default=None, help="episode length (default: the protocol's 20000)")
+    b.add_argument("--shield", default=None, choices=("mpc",),
+                   help="also run every method that is not privileged inside this safety filter, as <method>+shield")  # fmt: skip
     b.add_argument("--quiet", action="store_true", help="no progress bars")
     _agent_options(b)
     b.set_defaults(func=cmd_benchmark)

@@ -84,6 +84,7 @@ class SafetyFilter(MPCController):
         return self.interventions / self.periods if self.periods else math.nan
 
     def reset(self, n_envs: int | None = None) -> None:
+        """Reset the estimator, the plan and the wrapped policy (for ``n_envs`` envs)."""
         super().reset(n_envs)
         if hasattr(self.policy, "reset"):
             self.policy.reset(n_envs)

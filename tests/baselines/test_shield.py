@@ -96,3 +96,19 @@ def test_evaluate_reports_the_intervention_rate() -> None:
     res = evaluate("pid", "realistic-v1", [1000], max_steps=200, shield="mpc", reference=None)
     assert res["policy"] == "pid+shield" and res["shield"] == "mpc"
     assert 0.0 <= res["shield_intervention_rate"] <= 1.0
+
+
+def test_benchmark_adds_the_shielded_methods(tmp_path) -> None:  # noqa: ANN001
+    """run_benchmark(shield=...) evaluates each method that is not privileged once more, inside the filter."""
+    from baselines.benchmark import run_benchmark
+
+    with pytest.raises(ValueError, match="unknown shield"):
+        run_benchmark(["pid"], tmp_path, tier="realistic-v1", seeds=[1000], max_steps=5, shield="cbf", progress=False)
+    res = run_benchmark(
+        ["pid", "oracle"], tmp_path, tier="realistic-v1", seeds=[1000], max_steps=40, shield="mpc", progress=False
+    )
+    assert list(res["summary"]) == ["pid", "oracle", "pid+shield"]  # the bound is not shielded
+    shielded = res["summary"]["pid+shield"]
+    assert shielded["policy"] == "pid+shield" and 0.0 <= shielded["shield_intervention_rate"] <= 1.0
+    assert shielded["budget"].startswith("scripted + shield (")
+    assert "| pid+shield | scripted + shield (" in res["table"]
