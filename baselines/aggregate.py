@@ -164,7 +164,9 @@ def from_evaluations(name: str, paths: Sequence[str | Path]) -> dict[str, Any]:
         steps.add(data.get("max_steps"))
         rows += [_episode(r) for r in data["per_seed"]]
     if len(tiers) > 1 or len(steps) > 1:
-        raise ValueError(f"{name}: the evaluation files mix tiers {sorted(map(str, tiers))} or lengths {sorted(map(str, steps))}")
+        raise ValueError(
+            f"{name}: the evaluation files mix tiers {sorted(map(str, tiers))} or lengths {sorted(map(str, steps))}"
+        )
     seeds = [r["seed"] for r in rows]
     if len(set(seeds)) != len(seeds):
         raise ValueError(f"{name}: a seed appears in more than one evaluation file")
@@ -310,6 +312,9 @@ def format_table(summary: Mapping[str, Any]) -> str:
     )
     from baselines.policies import PRIVILEGED
 
+    bound = next((n for n in summary["methods"] if n in PRIVILEGED), None)
+    if bound is not None:  # a privileged bound in the table: each method's distance to it
+        head += f" gap to {bound} (violation IQM) |"
     lines = [head, "|---" * (head.count("|") - 1) + "|"]
     for n, s in summary["methods"].items():
         ci = lambda key, scale=1.0, digits=3, s=s: _ci(s, key, scale, digits)  # noqa: E731
@@ -318,6 +323,9 @@ def format_table(summary: Mapping[str, Any]) -> str:
                  ci("success_rate", 1.0, 2)]  # fmt: skip
         if base:
             cells.append("–" if n == base else ci("p_improvement", 1.0, 2))
+        if bound is not None:
+            gap = s["violation_fraction_iqm"] - summary["methods"][bound]["violation_fraction_iqm"]
+            cells.append("–" if n == bound else f"{gap:+.3f}")
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 

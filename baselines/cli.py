@@ -258,7 +258,9 @@ def cmd_aggregate(args: argparse.Namespace) -> int:
     for spec in args.evaluation or []:
         name, sep, paths = spec.partition("=")
         if not sep or not name or not paths:
-            raise ValueError(f"--evaluation {spec!r}: expected NAME=FILE (exo-gym evaluate --json output; files joined by ',')")
+            raise ValueError(
+                f"--evaluation {spec!r}: expected NAME=FILE (exo-gym evaluate --json output; files joined by ',')"
+            )
         files[name] = paths.split(",")
     if not methods and not args.controllers and not files:
         raise ValueError("nothing to aggregate: give --method NAME=RUN_FOLDERS, --controllers and/or --evaluation")

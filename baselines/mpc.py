@@ -29,6 +29,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
+import tempfile
 import time
 from typing import Any
 
@@ -121,7 +123,9 @@ class _Compiled:
         import casadi as ca
 
         outs = [ca.densify(o) for o in outputs]
-        opts = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O1"], "verbose": False}} if jit else {}
+        # The generated C file and its library go to the temporary directory, not the working one.
+        jit_options = {"flags": ["-O1"], "verbose": False, "directory": tempfile.gettempdir() + os.sep}
+        opts = {"jit": True, "compiler": "shell", "jit_options": jit_options} if jit else {}
         self.fun = ca.Function(name, inputs, outs, opts)
         self._buf, self._eval = self.fun.buffer()
         self._args = [np.zeros(self.fun.nnz_in(i)) for i in range(self.fun.n_in())]

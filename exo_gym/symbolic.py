@@ -61,8 +61,15 @@ from exo_gym.config import EnvConfig
 from exo_gym.disturbances import DISTURBANCE_NAMES
 from exo_gym.faults import fault_values, leak_growth, valve_stuck
 from exo_gym.params import VALVE_MODELS, ActuationParams, LimbParams, PlantParams
-from exo_gym.plant import _P_FLOOR_PA, _SQRT_2, _SQRT_2E, ATMOSPHERIC_PA, GRAVITY_M_S2, MAX_ORIFICE_SUBSTEPS
-from exo_gym.plant import _ORIFICE_H_LAMBDA
+from exo_gym.plant import (
+    _ORIFICE_H_LAMBDA,
+    _P_FLOOR_PA,
+    _SQRT_2,
+    _SQRT_2E,
+    ATMOSPHERIC_PA,
+    GRAVITY_M_S2,
+    MAX_ORIFICE_SUBSTEPS,
+)
 from exo_gym.rng import STEP_STREAM, uniform
 from exo_gym.signals import N_SINES, SIGNAL_WIDTH
 
@@ -203,7 +210,9 @@ def _wearer_torque(y, v, t, dt, P: _P, reflex):  # noqa: ANN001, ANN202
     big_r = P["limb.resistance_torque_nm"]
     wr = _positive_or_one(P["limb.resistance_velocity_rad_s"])
     ramp = _positive_or_one(P["limb.resistance_ramp_s"])
-    act = ca.fmax(0.0, ca.fmin(ca.fmin(1.0, (t - P["limb.resistance_on_s"]) / ramp), (P["limb.resistance_off_s"] - t) / ramp))
+    act = ca.fmax(
+        0.0, ca.fmin(ca.fmin(1.0, (t - P["limb.resistance_on_s"]) / ramp), (P["limb.resistance_off_s"] - t) / ramp)
+    )
     tau = ca.if_else(big_r > 0.0, 0.0 - act * big_r * w / ca.sqrt(w * w + wr * wr), 0.0)
     gain = P["limb.reflex_gain_nm_s_per_rad"]
     tau = ca.if_else(gain > 0.0, tau - gain * reflex, tau)
@@ -220,7 +229,9 @@ def _orifice_root(dp, p_tr):  # noqa: ANN001, ANN202
 
 def _land_gain(P: _P) -> Any:
     """exo_gym.plant.land_gain: ``ks / phi(dP_r)`` [m^3/s per valve unit per Pa^0.5]."""
-    return P["plant.valve_gain_m3_per_s"] / _orifice_root(P["plant.rated_land_drop_pa"], P["plant.orifice_transition_pa"])
+    return P["plant.valve_gain_m3_per_s"] / _orifice_root(
+        P["plant.rated_land_drop_pa"], P["plant.orifice_transition_pa"]
+    )
 
 
 def _seal_friction(v, P: _P):  # noqa: ANN001, ANN202
@@ -422,6 +433,7 @@ class SymbolicModel:
 
         k = plant["valve_gain_m3_per_s"] / root(plant["rated_land_drop_pa"])
         return int(_orifice_substeps(n, self.dt, k, max(abs(x[4]), abs(target)), x[0], x[2], x[3], plant))
+
     # -- the expressions ---------------------------------------------------------------------------
     def _applied(self, x: Any, u: Any) -> Any:
         """The valve target of the period: ``h * (delayed command) + delta``."""

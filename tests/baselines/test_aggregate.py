@@ -142,5 +142,15 @@ def test_add_to_and_evaluation_files_extend_an_aggregate(tmp_path, capsys):
 
 def test_the_table_labels_a_privileged_bound():
     rng = np.random.default_rng(4)
-    s = aggregate.summarise(_result({"blf-chain": rng.random((1, 20)), "oracle": rng.random((1, 20))}), "blf-chain", 100)
-    assert "| oracle (privileged: a bound, not a method) | 1 |" in aggregate.format_table(s)
+    s = aggregate.summarise(
+        _result({"blf-chain": rng.random((1, 20)), "oracle": rng.random((1, 20))}), "blf-chain", 100
+    )
+    table = aggregate.format_table(s)
+    assert "| oracle (privileged: a bound, not a method) | 1 |" in table
+    # every other method's distance to the bound, in violation-fraction IQM
+    assert table.splitlines()[0].endswith("| gap to oracle (violation IQM) |")
+    gap = s["methods"]["blf-chain"]["violation_fraction_iqm"] - s["methods"]["oracle"]["violation_fraction_iqm"]
+    row = next(line for line in table.splitlines() if line.startswith("| blf-chain |"))
+    assert row.endswith(f"| {gap:+.3f} |") and abs(gap) > 1e-3
+    no_bound = aggregate.format_table(aggregate.summarise(_result({"blf-chain": rng.random((1, 20))}), None, 100))
+    assert "gap to" not in no_bound

@@ -8,6 +8,7 @@ import pytest
 pytest.importorskip("casadi", reason="baselines.mpc needs casadi (pip install 'exo-gym[mpc]')")
 pytest.importorskip("daqp", reason="baselines.mpc needs daqp (pip install 'exo-gym[mpc]')")
 
+from baselines import mpc  # noqa: E402
 from baselines.mpc import MPCController, OracleMPC, nominal_design  # noqa: E402
 from baselines.policies import PRIVILEGED, make_policy  # noqa: E402
 from exo_gym.env import ExoKneeEHAEnv  # noqa: E402
@@ -37,10 +38,16 @@ def test_estimator_follows_the_effectiveness_fault_onset() -> None:
     assert np.max(np.abs(err)) < 5 * env.k_c  # no termination; the onset itself costs about 1.9 mm (measured)
 
 
-def test_mpc_knows_only_the_datasheet() -> None:
-    """The MPC's model is the same for every episode of a tier: it never reads the draw."""
+def test_mpc_knows_only_the_datasheet(tmp_path, monkeypatch) -> None:
+    """The MPC's model is the same for every episode of a tier: it never reads the draw.
+
+    Building it (CasADi's JIT through the system compiler) leaves no file in the working directory.
+    """
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(mpc, "_CACHE", {})  # compile here, whatever an earlier test built
     env = ExoKneeEHAEnv("realistic")
     c = MPCController(env)
+    assert list(tmp_path.iterdir()) == []
     p0 = c._p_nom.copy()
     env.reset(seed=1)
     c.predict(env.reset(seed=2)[0])
