@@ -310,7 +310,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--controllers", nargs="+", default=None, help="subset of controllers to run (default: all)")
     p.add_argument(
         "--tier",
-        choices=("ideal", "realistic", "harsh", "realistic-v1", "harsh-v1"),
+        choices=("ideal", "realistic", "harsh", "realistic-v1", "harsh-v1", "harsh-v2"),
         default="ideal",
         help="the chain behind the paper's episode: ideal (the reproduction, default) or a tier",
     )
@@ -335,7 +335,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument(
         "--tier",
         default="random",
-        help="protocol tier: paper, random, realistic, harsh, realistic-v1, harsh-v1 (default random)",
+        help="protocol tier: paper, random, realistic, harsh, realistic-v1, harsh-v1, harsh-v2 (default random)",
     )
     b.add_argument("--seeds", default=None, help="'A-B' (default: the tier's benchmark seeds 1000-1099)")
     b.add_argument("--out", default=None, help="output directory (default: out/benchmark/<tier>)")

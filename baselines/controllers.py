@@ -107,6 +107,8 @@ CHAIN_GAINS: dict[str, dict[str, float]] = {
         "state_observer_rad_s": 400.0,
     },
 }
+#: harsh-v2 differs from harsh-v1 only in the stuck-valve durations, which the design does not use.
+CHAIN_GAINS["harsh-v2"] = CHAIN_GAINS["harsh-v1"]
 
 
 def nominal_chain(config: Any) -> dict[str, float]:

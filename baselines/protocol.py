@@ -12,7 +12,8 @@ terminated. The tiers ``realistic`` and ``harsh`` are usable as soon as
 :data:`exo_gym.scenarios.SCENARIOS` has scenarios of those names. Nothing here may change
 without a new protocol version (:data:`PROTOCOL_VERSION`): results are only comparable
 within one version. The v1 tiers (``realistic-v1``, ``harsh-v1``) are the v0 tiers with
-the v1 hydraulic effects (``docs/realism.md``); ``realistic`` and ``harsh`` keep meaning v0.
+the v1 hydraulic effects (``docs/realism.md``); ``realistic`` and ``harsh`` keep meaning v0;
+``harsh-v2`` is ``harsh-v1`` with shorter stuck-valve windows (10-50 ms).
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ __all__ = [
 
 PROTOCOL_VERSION: str = "1"
 #: Every tier of the protocol, in order of difficulty.
-TIER_NAMES: tuple[str, ...] = ("paper", "random", "realistic", "harsh", "realistic-v1", "harsh-v1")
+TIER_NAMES: tuple[str, ...] = ("paper", "random", "realistic", "harsh", "realistic-v1", "harsh-v1", "harsh-v2")
 #: Episode length in control periods (10 s at 0.5 ms).
 EPISODE_STEPS: int = 20000
 #: Held-out seeds of the benchmark, never used in training or tuning.

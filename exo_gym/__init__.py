@@ -29,6 +29,8 @@ HARSH_ENV_ID = "exo_gym/ExoKneeEHA-Harsh-v0"
 REALISTIC_V1_ENV_ID = "exo_gym/ExoKneeEHA-Realistic-v1"
 #: The harsh tier with the v1 hydraulics.
 HARSH_V1_ENV_ID = "exo_gym/ExoKneeEHA-Harsh-v1"
+#: harsh-v1 with stuck-valve windows of 10-50 ms (harsh-v1: 10-100 ms), the hardest tier that is solvable.
+HARSH_V2_ENV_ID = "exo_gym/ExoKneeEHA-Harsh-v2"
 #: Every registered ID and the scenario it defaults to.
 ENV_IDS: dict[str, str] = {
     ENV_ID: "random",
@@ -36,6 +38,7 @@ ENV_IDS: dict[str, str] = {
     HARSH_ENV_ID: "harsh",
     REALISTIC_V1_ENV_ID: "realistic-v1",
     HARSH_V1_ENV_ID: "harsh-v1",
+    HARSH_V2_ENV_ID: "harsh-v2",
 }
 
 

@@ -18,6 +18,7 @@ from exo_gym.params import GeometryParams, PlantParams
 from exo_gym.records import struct_dtype
 from exo_gym.scenarios import SCENARIOS, TIERS, RandomScenarioConfig, TierConfig
 from exo_gym.task import N_OBS, OBS_FIELDS
+from exo_gym.tiers import V1_TIERS
 
 __all__ = ["CFG_DTYPE", "EnvConfig", "make_config"]
 
@@ -128,14 +129,14 @@ class EnvConfig:
 
     @property
     def tier_name(self) -> str | None:
-        """The tier (``realistic``, ``harsh``, ``realistic-v1``, ``harsh-v1``) of a tier scenario (also ``paper-<tier>``), else None."""
+        """The tier (``realistic``, ``harsh``, ``realistic-v1``, ``harsh-v1``, ``harsh-v2``) of a tier scenario (also ``paper-<tier>``), else None."""
         name = self.scenario.removeprefix("paper-")
         return name if name in TIERS else None
 
     @property
     def is_v1(self) -> bool:
-        """Whether the scenario is a v1 tier (``realistic-v1``, ``harsh-v1`` and their ``paper-`` variants)."""
-        return self.tier_name is not None and self.tier_name.endswith("-v1")
+        """Whether the scenario has the v1 effects (:data:`exo_gym.tiers.V1_TIERS` and their ``paper-`` variants)."""
+        return self.tier_name in V1_TIERS
 
     @property
     def random_draw(self) -> bool:

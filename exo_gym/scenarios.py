@@ -35,6 +35,10 @@
     transducer lag, NAMUR dropout readings, and (harsh) a knee encoder mapped through
     the linkage at the current angle.
 
+``harsh-v2`` (and ``paper-harsh-v2``)
+    ``harsh-v1`` with the stuck-valve window shortened to 10-50 ms; every other draw is
+    ``harsh-v1``'s, bit for bit.
+
 Draws come from a counter-based stream (splitmix64) keyed by the episode key, which the
 env derives from its ``np_random`` (see :mod:`exo_gym.engine`); the draw is compiled so
 that the vector env can autoreset thousands of sub-envs per step without Python.
@@ -68,7 +72,7 @@ __all__ = ["SCENARIOS", "TIERS", "RandomScenarioConfig", "TierConfig"]
 #: Scenario names: what one reset draws.
 SCENARIOS: tuple[str, ...] = (
     "paper", "random", "realistic", "harsh", "paper-realistic", "paper-harsh",
-    "realistic-v1", "harsh-v1", "paper-realistic-v1", "paper-harsh-v1",
+    "realistic-v1", "harsh-v1", "paper-realistic-v1", "paper-harsh-v1", "harsh-v2", "paper-harsh-v2",
 )  # fmt: skip
 
 _TWO_PI = 2.0 * math.pi

@@ -224,7 +224,9 @@ def _check_v1_ranges(tc: TierConfig) -> None:
             "no first-order lag or slew limit (valve_tau_s and valve_rate_limit_fs_per_s (0, 0))"
         )
     if tc.air_fraction[1] > 0 and tc.oil_bulk_modulus_pa[0] <= 0:
-        raise ValueError("TierConfig.air_fraction needs oil_bulk_modulus_pa > 0 throughout (the air-free oil's modulus)")
+        raise ValueError(
+            "TierConfig.air_fraction needs oil_bulk_modulus_pa > 0 throughout (the air-free oil's modulus)"
+        )
 
 
 def _check_draw_targets(tc: TierConfig) -> None:
@@ -364,8 +366,12 @@ _V1_HARSH = {
 }
 TIERS["realistic-v1"] = replace(TIERS["realistic"], **_V1_REALISTIC)
 TIERS["harsh-v1"] = replace(TIERS["harsh"], **_V1_HARSH)
+#: harsh-v1 with the stuck-valve window shortened from 10-100 ms to 10-50 ms: a spool that jams
+#: longer leaves no controller, not even one that knows the episode's draw, inside the bound
+#: (docs/realism.md, "The hardest tier's bound"). Every other draw is harsh-v1's, bit for bit.
+TIERS["harsh-v2"] = replace(TIERS["harsh-v1"], valve_stuck_duration_s=(0.01, 0.05))
 #: The tiers whose draw includes the v1 effects.
-V1_TIERS: tuple[str, ...] = ("realistic-v1", "harsh-v1")
+V1_TIERS: tuple[str, ...] = ("realistic-v1", "harsh-v1", "harsh-v2")
 
 TIER_CONFIG_DTYPE = record_dtype(TierConfig)
 

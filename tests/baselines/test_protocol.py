@@ -20,7 +20,7 @@ def test_seed_splits_are_disjoint_and_fixed():
 
 
 def test_tiers_of_the_installed_scenarios():
-    assert TIER_NAMES == ("paper", "random", "realistic", "harsh", "realistic-v1", "harsh-v1")
+    assert TIER_NAMES == ("paper", "random", "realistic", "harsh", "realistic-v1", "harsh-v1", "harsh-v2")
     for name in ("paper", "random"):
         t = get_tier(name)
         assert t.scenario == name and t.episode_steps == 20000 and t.benchmark_seeds == BENCHMARK_SEEDS

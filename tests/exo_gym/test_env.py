@@ -337,6 +337,7 @@ def test_register_envs_registers_every_id():
     gym.register_envs(exo_gym)  # the documented no-op that keeps the import
     assert set(exo_gym.ENV_IDS) == {
         ENV_ID, exo_gym.REALISTIC_ENV_ID, exo_gym.HARSH_ENV_ID, exo_gym.REALISTIC_V1_ENV_ID, exo_gym.HARSH_V1_ENV_ID,
+        exo_gym.HARSH_V2_ENV_ID,
     }  # fmt: skip
     for env_id, scenario in exo_gym.ENV_IDS.items():
         spec = gym.spec(env_id)

@@ -747,3 +747,30 @@ def test_a_second_order_valve_takes_no_first_order_lag_or_slew():
         ActuationParams(valve_natural_frequency_rad_s=628.0, valve_damping_ratio=1.0)
     with pytest.raises(ValueError, match="second-order valve"):
         TierConfig(valve_natural_frequency_rad_s=(600.0, 900.0))  # the default first-order lag is still drawn
+
+
+# --- harsh-v2: harsh-v1 with shorter stuck-valve windows -------------------------------------------------------------
+
+
+def test_harsh_v2_is_harsh_v1_with_stuck_valve_windows_of_at_most_50_ms():
+    """Same seed: every record of a harsh-v1 episode without a stuck valve is identical; a stuck window is shorter."""
+    v1, v2 = gym.make("exo_gym/ExoKneeEHA-Harsh-v1"), gym.make("exo_gym/ExoKneeEHA-Harsh-v2")
+    assert v2.unwrapped.config.is_v1 and v2.unwrapped.config.tier_name == "harsh-v2"
+    with_stuck = without = 0
+    for seed in range(1000, 1030):
+        v1.reset(seed=seed)
+        v2.reset(seed=seed)
+        b1, b2 = v1.unwrapped._engine.b, v2.unwrapped._engine.b
+        w1, w2 = b1.faults[0]["valve_stuck"], b2.faults[0]["valve_stuck"]
+        on = np.isfinite(w1[:, 0])
+        assert np.array_equal(on, np.isfinite(w2[:, 0]))  # the same windows exist ...
+        if on.any():
+            with_stuck += 1
+            assert np.array_equal(w1[on, 0], w2[on, 0])  # ... with the same onsets
+            d1, d2 = w1[on, 1] - w1[on, 0], w2[on, 1] - w2[on, 0]
+            assert np.all(d2 <= 0.05 + 1e-12) and np.all(d2 >= 0.01) and np.all(d2 <= d1)
+        else:
+            without += 1
+            for name in ("plant", "act", "limb", "sig", "faults", "state", "keys"):
+                assert getattr(b1, name).tobytes() == getattr(b2, name).tobytes(), name
+    assert with_stuck > 5 and without > 5
