@@ -354,6 +354,8 @@ class MPCController(BatchController):
         self._tk = self.dt * np.arange(1, n + 1)
         self.solve_times_s: list[float] = []
         self.step_times_s: list[float] = []
+        #: times the estimator diverged and was started again from the measurement (all envs)
+        self.estimator_resets = 0
         self._rows_state: list[dict[str, Any]] = []
 
     # -- per-env state ------------------------------------------------------------------------------
@@ -457,6 +459,13 @@ class MPCController(BatchController):
             self._begin(r, si)
         else:
             self._ekf(r, si)
+            if not (np.all(np.isfinite(r["z"])) and np.all(np.isfinite(r["P"]))):
+                # the estimate diverged (the nominal model far from the episode's plant): start the
+                # filter again from this period's measurement, keeping the plan; counted
+                a_prev, u_prev, k = r["a"], r["u_last"], r["k"]
+                self._begin(r, si)
+                r["a"], r["u_last"], r["k"] = a_prev, u_prev, k
+                self.estimator_resets += 1
         a = self._solve(r, self._fn, r["z"], self._p_nom, 0.0, si)
         r["u_last"] = a
         r["k"] += 1

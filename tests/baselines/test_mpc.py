@@ -58,6 +58,28 @@ def test_mpc_knows_only_the_datasheet(tmp_path, monkeypatch) -> None:
     assert not c.privileged
 
 
+def test_a_diverged_estimate_restarts_the_filter_and_the_action_stays_finite(monkeypatch) -> None:
+    """A non-finite EKF state (seen on harsh-v1, where the nominal model is far from the plant) is reset, counted."""
+    env = ExoKneeEHAEnv("realistic")
+    c = MPCController(env)
+    obs, _ = env.reset(seed=1000)
+    c.reset(1)
+    for _ in range(5):
+        obs = env.step(c.predict(obs)[0])[0]
+    ekf = c._ekf
+
+    def diverging(r, si):
+        ekf(r, si)
+        r["z"][1] = np.nan
+
+    monkeypatch.setattr(c, "_ekf", diverging)
+    for k in range(3):
+        a, _ = c.predict(obs)
+        assert np.all(np.isfinite(a)) and c.estimator_resets == k + 1
+        assert np.all(np.isfinite(c._rows_state[0]["z"]))
+        obs = env.step(a)[0]
+
+
 def test_oracle_is_labelled_privileged_and_tracks() -> None:
     env = ExoKneeEHAEnv("realistic")
     pol, name = make_policy("oracle", env)
