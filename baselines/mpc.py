@@ -109,6 +109,33 @@ def nominal_plant(config: Any) -> Any:
     )
 
 
+def solve_soft_band_qp(
+    H: np.ndarray, f: np.ndarray, Gr: np.ndarray, e0r: np.ndarray, margin: float, a_bar: np.ndarray, times: list
+) -> np.ndarray:
+    """The condensed QP of the MPC and the safety filter, solved by daqp from the shifted plan ``a_bar``.
+
+    Variables (a_1..a_n, s): inputs in [-1, 1] and one slack s in [0, 1e3]; the predicted
+    errors ``e0r + Gr a`` (in units of k_c, at the constrained steps) kept within
+    ``+-(margin + s)``. Returns the solution, or ``(clip(a_bar), 0)`` where daqp finds none
+    (the solve time is appended to ``times``).
+    """
+    import daqp
+
+    n, m = a_bar.size, e0r.size
+    A = np.zeros((2 * m, n + 1))
+    A[:m, :n] = Gr
+    A[:m, n] = -1.0
+    A[m:, :n] = Gr
+    A[m:, n] = 1.0
+    bu = np.concatenate([np.ones(n), [1e3], margin - e0r, np.full(m, 1e30)])
+    bl = np.concatenate([-np.ones(n), [0.0], np.full(m, -1e30), -margin - e0r])
+    start = np.append(np.clip(a_bar, -1.0, 1.0), 0.0)
+    tic = time.perf_counter()
+    sol, _, flag, _ = daqp.solve(H, f, A, bu, bl, np.zeros(n + 1 + 2 * m, dtype=np.int32), primal_start=start)
+    times.append(time.perf_counter() - tic)
+    return start if flag < 1 or not np.all(np.isfinite(sol)) else sol
+
+
 class _Compiled:
     """A CasADi function compiled to C once (CasADi's JIT through the system compiler), called through its buffers.
 
@@ -409,8 +436,6 @@ class MPCController(BatchController):
     def _solve(
         self, r: dict[str, Any], fn: _Functions, z0: np.ndarray, p: np.ndarray, t0: float, si: np.ndarray
     ) -> float:
-        import daqp
-
         n = self.horizon
         a_bar = np.empty(n)
         a_bar[:-1] = r["a"][1:]
@@ -434,21 +459,7 @@ class MPCController(BatchController):
         f[:n] = 2.0 * (Gs.T @ e0 + Gvs.T @ ev0)
         f[0] -= 2.0 * o["w_rate"] * r["u_last"]
         f[n] = o["w_slack_linear"]
-        rows = self._rows
-        m = rows.size
-        A = np.zeros((2 * m, n + 1))
-        A[:m, :n] = Gs[rows]
-        A[:m, n] = -1.0
-        A[m:, :n] = Gs[rows]
-        A[m:, n] = 1.0
-        bu = np.concatenate([np.ones(n), [1e3], 1.0 - e0[rows], np.full(m, 1e30)])
-        bl = np.concatenate([-np.ones(n), [0.0], np.full(m, -1e30), -1.0 - e0[rows]])
-        start = np.append(np.clip(a_bar, -1.0, 1.0), 0.0)
-        tic = time.perf_counter()
-        sol, _, flag, _ = daqp.solve(H, f, A, bu, bl, np.zeros(n + 1 + 2 * m, dtype=np.int32), primal_start=start)
-        self.solve_times_s.append(time.perf_counter() - tic)
-        if flag < 1 or not np.all(np.isfinite(sol)):
-            sol = start
+        sol = solve_soft_band_qp(H, f, Gs[self._rows], e0[self._rows], 1.0, a_bar, self.solve_times_s)
         a = np.clip(np.asarray(sol[:n]), -1.0, 1.0)
         r["a"] = a
         return float(a[0])

@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from baselines._base import _finite
-from baselines.mpc import MPCController
+from baselines.mpc import MPCController, solve_soft_band_qp
 
 __all__ = ["SHIELDS", "SafetyFilter", "make_shield"]
 
@@ -112,8 +112,6 @@ class SafetyFilter(MPCController):
             self.step_times_s.append(time.perf_counter() - tic)
 
     def _certify(self, r: dict[str, Any], z0: np.ndarray, si: np.ndarray, a_p: float) -> float:
-        import daqp
-
         fn, n = self._fn, self.horizon
         h = float(z0[fn.nx + 1])
         width = self._db_comp
@@ -138,23 +136,9 @@ class SafetyFilter(MPCController):
         f[0] = -2.0 * a_model
         f[1:n] = -2.0 * self.w_plan * a_bar[1:]
         f[n] = o["w_slack_linear"]
-        rows = self._rows
-        m = rows.size
-        A = np.zeros((2 * m, n + 1))
-        A[:m, :n] = Gs[rows]
-        A[:m, n] = -1.0
-        A[m:, :n] = Gs[rows]
-        A[m:, n] = 1.0
-        mg = self.margin
-        bu = np.concatenate([np.ones(n), [1e3], mg - e0[rows], np.full(m, 1e30)])
-        bl = np.concatenate([-np.ones(n), [0.0], np.full(m, -1e30), -mg - e0[rows]])
-        start = np.append(np.clip(a_bar, -1.0, 1.0), 0.0)
-        tic = time.perf_counter()
-        sol, _, flag, _ = daqp.solve(H, f, A, bu, bl, np.zeros(n + 1 + 2 * m, dtype=np.int32), primal_start=start)
-        self.solve_times_s.append(time.perf_counter() - tic)
+        # no certificate computed (daqp finds no solution): the shifted plan, i.e. the policy's action
+        sol = solve_soft_band_qp(H, f, Gs[self._rows], e0[self._rows], self.margin, a_bar, self.solve_times_s)
         self.periods += 1
-        if flag < 1 or not np.all(np.isfinite(sol)):
-            sol = start  # no certificate computed: pass the policy's action
         plan = np.clip(np.asarray(sol[:n]), -1.0, 1.0)
         if abs(plan[0] - a_model) <= self.tol:
             plan[0] = a_model
