@@ -155,7 +155,10 @@ def _observe_row(i, b, c, u_cmd, u, h, d, hit, first, full):  # pragma: no cover
     inf.hit_stop = 1.0 if hit else 0.0
     m = b.meas[i]
     if full and st.chain != 0.0:
-        lp, la, lb = measure(st, b.sen[i], b.faults[i], t, b.k[i], b.keys[i], c.dt_s, first, m, c)
+        # ``first`` is a compile-time constant here; as a float64 it does not make numba compile
+        # :func:`measure` once per constant (it is a called function, compiled once)
+        first_f = 1.0 if first else 0.0
+        lp, la, lb = measure(st, b.sen[i], b.faults[i], t, b.k[i], b.keys[i], c.dt_s, first_f != 0.0, m, c)
         inf.sensor_fault_position = lp
         inf.sensor_fault_pressure_bore = la
         inf.sensor_fault_pressure_rod = lb
@@ -183,9 +186,16 @@ def _draw_row(i, b, tpl, c):  # pragma: no cover - compiled
     b.state[i].chain = c.tier_draw
 
 
-# The reset path runs once per episode, so it is compiled once, as called functions
-# (:func:`_begin_row`, :func:`_init_row`, :func:`_observe_now`), and not inlined into
-# every loop: inlining it cost each stepping loop tens of seconds of compile time.
+# Compile time. numba's IR inliner (``inline="always"``) re-types and copies a callee at each
+# call site, so only the hot ideal path is inlined into the stepping loops. Everything else is
+# a called function, compiled once and shared: the reset path, which runs once per episode
+# (:func:`_begin_row`, :func:`_init_row`, :func:`_observe_now`, and the draws
+# ``draw_random``, ``draw_tier`` and their helpers), the chain's integrator
+# (``integrate_period_chain``, whose RK4 stages are one loop) and the sensor model
+# (``measure``). Measured on a cold cache on one core: the first single-env step 139 s before,
+# 42-48 s after; the first step of a vector env on realistic-v1 182 s before, 56-73 s after;
+# env-steps/s unchanged within the machine's noise; results bit for bit the same (the golden
+# trajectories, v1 tiers included). ``benchmarks/cold_start.py`` measures it.
 @nb.njit(cache=True, error_model="numpy")
 def _observe_now(i, b, c):  # pragma: no cover - compiled
     """Fill env i's info and observation at its current time, without a step (reset, pinned state)."""
@@ -225,10 +235,11 @@ def _step_row(i, b, c, action, full):  # pragma: no cover - compiled
     """Advance env i by one control period and fill its outputs (actions are finite).
 
     ``full`` is a compile-time constant: ``True`` in the loops that may meet an env on
-    the realistic chain (``state.chain != 0``), ``False`` in the ideal loops, which hold
-    no chain code at all. A row with ``chain == 0`` runs the same arithmetic in both,
-    so they agree bit for bit; the ideal loops are only faster (the chain code's mere
-    presence costs the ideal rows about 10 %, measured in benchmarks/throughput.py).
+    the realistic chain (``state.chain != 0``), ``False`` in the ideal loops, where the
+    branch into the chain code is a constant ``False`` (removed in compilation). A row with ``chain == 0`` runs the same
+    arithmetic in both, so they agree bit for bit; the ideal loops are only faster (the
+    chain code's mere presence costs the ideal rows about 10 %, measured in
+    benchmarks/throughput.py).
     """
     dt = c.dt_s
     k = b.k[i]

@@ -420,7 +420,9 @@ def dead_band(u, width):  # pragma: no cover - compiled
 def integrate_period(st, t0, dt, nsub, u, plant, sig, r0, r1, r2):  # pragma: no cover - compiled
     """Advance state record ``st`` over one control period with an ideal valve and no limb; return hit_stop.
 
-    The loads are evaluated once per distinct stage time (2 nsub + 1 per period).
+    The loads are evaluated once per distinct stage time (2 nsub + 1 per period). The four
+    RK4 stages are one loop (fewer copies of the derivatives for numba to inline and compile;
+    the same operations in the same order as the four written out).
     """
     hs = dt / nsub
     y, v, p1, p2 = st.y_m, st.v_m_s, st.p1_pa, st.p2_pa
@@ -434,27 +436,30 @@ def integrate_period(st, t0, dt, nsub, u, plant, sig, r0, r1, r2):  # pragma: no
     fa, la, lb, lc = loads_at(sig, t0, r0, r1, r2)
     for s in range(nsub):
         t = t0 + s * hs
-        fm, ma, mb, mc = loads_at(sig, t + 0.5 * hs, r0, r1, r2)
-        fz, za, zb, zc = loads_at(sig, t + hs, r0, r1, r2)
-        k1y, k1v, k1a, k1b = derivatives(y, v, p1, p2, u, plant, fa, la, lb, lc, cli, m)
-        k2y, k2v, k2a, k2b = derivatives(
-            y + 0.5 * hs * k1y, v + 0.5 * hs * k1v, p1 + 0.5 * hs * k1a, p2 + 0.5 * hs * k1b, u, plant,
-            fm, ma, mb, mc, cli, m,
-        )  # fmt: skip
-        k3y, k3v, k3a, k3b = derivatives(
-            y + 0.5 * hs * k2y, v + 0.5 * hs * k2v, p1 + 0.5 * hs * k2a, p2 + 0.5 * hs * k2b, u, plant,
-            fm, ma, mb, mc, cli, m,
-        )  # fmt: skip
-        k4y, k4v, k4a, k4b = derivatives(
-            y + hs * k3y, v + hs * k3v, p1 + hs * k3a, p2 + hs * k3b, u, plant, fz, za, zb, zc, cli, m
-        )
+        # the four RK4 stages as one loop, so that the derivatives' code exists once (compile
+        # time); the loads are evaluated at the new stage times (mid-step, end) only
+        ky = kv = ka = kb = 0.0  # the previous stage's slope
+        sy = sv = sa = sb = 0.0  # k1 + 2 k2 + 2 k3 + k4, summed left to right
+        for q in range(4):
+            first = q == 0
+            h = 0.0 if first else (hs if q == 3 else 0.5 * hs)
+            if q == 1 or q == 3:
+                fa, la, lb, lc = loads_at(sig, t + h, r0, r1, r2)
+            ky, kv, ka, kb = derivatives(
+                y if first else y + h * ky, v if first else v + h * kv, p1 if first else p1 + h * ka,
+                p2 if first else p2 + h * kb, u, plant, fa, la, lb, lc, cli, m,
+            )  # fmt: skip
+            w = 2.0 if q == 1 or q == 2 else 1.0
+            sy = ky if first else sy + w * ky
+            sv = kv if first else sv + w * kv
+            sa = ka if first else sa + w * ka
+            sb = kb if first else sb + w * kb
         c = hs / 6.0
-        y += c * (k1y + 2.0 * k2y + 2.0 * k3y + k4y)
-        v += c * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
-        p1 += c * (k1a + 2.0 * k2a + 2.0 * k3a + k4a)
-        p2 += c * (k1b + 2.0 * k2b + 2.0 * k3b + k4b)
+        y += c * sy
+        v += c * sv
+        p1 += c * sa
+        p2 += c * sb
         y, v, p1, p2, hit = _project(y, v, p1, p2, ymin, ymax, pch, prl, hit)
-        fa, la, lb, lc = fz, za, zb, zc
     st.y_m, st.v_m_s, st.p1_pa, st.p2_pa = y, v, p1, p2
     st.valve = u
     return hit
@@ -505,7 +510,7 @@ def _stage(t, s, y, v, p1, p2, st, u, stuck, cli, plant, act, limb, sig, cfg, r0
     return derivatives(y, v, p1, p2, q_in, plant, f_ext, q_li, q_le1, q_le2, cli, mass)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, error_model="numpy")
 def integrate_period_chain(
     st, t0, dt, nsub, u, stuck, extra_cli, plant, act, limb, sig, cfg, r0, r1, r2
 ):  # pragma: no cover
@@ -530,27 +535,27 @@ def integrate_period_chain(
     for j in range(nsub):
         s = j * hs
         t = t0 + s
-        k1y, k1v, k1a, k1b = _stage(
-            t, s, y, v, p1, p2, st, u, stuck, cli, plant, act, limb, sig, cfg, r0, r1, r2, v1, k, wearer, tau_w
-        )
-        h2 = 0.5 * hs
-        k2y, k2v, k2a, k2b = _stage(
-            t + h2, s + h2, y + h2 * k1y, v + h2 * k1v, p1 + h2 * k1a, p2 + h2 * k1b, st, u, stuck, cli, plant,
-            act, limb, sig, cfg, r0, r1, r2, v1, k, wearer, tau_w,
-        )  # fmt: skip
-        k3y, k3v, k3a, k3b = _stage(
-            t + h2, s + h2, y + h2 * k2y, v + h2 * k2v, p1 + h2 * k2a, p2 + h2 * k2b, st, u, stuck, cli, plant,
-            act, limb, sig, cfg, r0, r1, r2, v1, k, wearer, tau_w,
-        )  # fmt: skip
-        k4y, k4v, k4a, k4b = _stage(
-            t + hs, s + hs, y + hs * k3y, v + hs * k3v, p1 + hs * k3a, p2 + hs * k3b, st, u, stuck, cli, plant,
-            act, limb, sig, cfg, r0, r1, r2, v1, k, wearer, tau_w,
-        )  # fmt: skip
+        # the four RK4 stages as one loop, so that the stage's code exists once (compile time)
+        ky = kv = ka = kb = 0.0  # the previous stage's slope
+        sy = sv = sa = sb = 0.0  # k1 + 2 k2 + 2 k3 + k4, summed left to right
+        for q in range(4):
+            first = q == 0
+            h = 0.0 if first else (hs if q == 3 else 0.5 * hs)
+            ky, kv, ka, kb = _stage(
+                t + h, s + h, y if first else y + h * ky, v if first else v + h * kv,
+                p1 if first else p1 + h * ka, p2 if first else p2 + h * kb, st, u, stuck, cli, plant,
+                act, limb, sig, cfg, r0, r1, r2, v1, k, wearer, tau_w,
+            )  # fmt: skip
+            w = 2.0 if q == 1 or q == 2 else 1.0
+            sy = ky if first else sy + w * ky
+            sv = kv if first else sv + w * kv
+            sa = ka if first else sa + w * ka
+            sb = kb if first else sb + w * kb
         c = hs / 6.0
-        y += c * (k1y + 2.0 * k2y + 2.0 * k3y + k4y)
-        v += c * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
-        p1 += c * (k1a + 2.0 * k2a + 2.0 * k3a + k4a)
-        p2 += c * (k1b + 2.0 * k2b + 2.0 * k3b + k4b)
+        y += c * sy
+        v += c * sv
+        p1 += c * sa
+        p2 += c * sb
         y, v, p1, p2, hit = _project(
             y, v, p1, p2, plant.stroke_min_m, plant.stroke_max_m, plant.charge_pressure_pa,
             plant.relief_pressure_pa, hit,

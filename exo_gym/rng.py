@@ -53,7 +53,7 @@ def uniform(key, counter):  # pragma: no cover - compiled
     return float(mix64(key ^ mix64(np.uint64(counter))) >> _S11) * _INV53
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, error_model="numpy")
 def uniform_in(lo_hi, key, c):  # pragma: no cover - compiled
     """Uniform on the (low, high) range ``lo_hi`` (any indexable pair): element ``c`` of the stream ``key``.
 

@@ -143,7 +143,7 @@ class RandomScenarioConfig:
         return to_record(self)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, error_model="numpy")
 def _scale_signal(row, s, key, c):  # pragma: no cover - compiled
     """Scale a signal's magnitudes by s and randomise its phases; returns next counter."""
     row[0] *= s
@@ -155,9 +155,13 @@ def _scale_signal(row, s, key, c):  # pragma: no cover - compiled
     return c
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, error_model="numpy")
 def _fault_windows(w, nmax, rc, key, c, effectiveness):  # pragma: no cover - compiled
-    """Draw 0..nmax windows of one actuator-fault kind into ``w``; returns the next counter."""
+    """Draw 0..nmax windows of one actuator-fault kind into ``w``; returns the next counter.
+
+    ``effectiveness`` is 1.0 (loss-of-effectiveness windows) or 0.0 (bias windows): a float, so
+    that numba compiles this function once, not once per literal ``True``/``False``.
+    """
     w[:, 0] = np.inf
     w[:, 1] = np.inf
     w[:, 2] = 0.0
@@ -167,7 +171,7 @@ def _fault_windows(w, nmax, rc, key, c, effectiveness):  # pragma: no cover - co
         on = uniform_in(rc.fault_onset_s, key, c)
         w[j, 0] = on
         w[j, 1] = on + uniform_in(rc.fault_duration_s, key, c + 1)
-        if effectiveness:
+        if effectiveness != 0.0:
             w[j, 2] = uniform_in(rc.effectiveness, key, c + 2)
         else:
             sign = 1.0 if uniform(key, c + 3) < 0.5 else -1.0
@@ -176,7 +180,7 @@ def _fault_windows(w, nmax, rc, key, c, effectiveness):  # pragma: no cover - co
     return c
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, error_model="numpy")
 def draw_random(plant, sig, faults, rc, key):  # pragma: no cover - compiled
     """Overwrite template records with one draw of the ``random`` scenario."""
     c = 0
@@ -220,11 +224,11 @@ def draw_random(plant, sig, faults, rc, key):  # pragma: no cover - compiled
     ref[0] = center
 
     # faults: windows of each kind, count uniform on 0..max
-    c = _fault_windows(faults.effectiveness, rc.max_effectiveness_windows, rc, key, c, True)
-    _fault_windows(faults.bias, rc.max_bias_windows, rc, key, c, False)
+    c = _fault_windows(faults.effectiveness, rc.max_effectiveness_windows, rc, key, c, 1.0)
+    _fault_windows(faults.bias, rc.max_bias_windows, rc, key, c, 0.0)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, error_model="numpy")
 def initial_state_on_reference(st, plant, limb, sig, cfg):  # pragma: no cover - compiled
     """Rod on the reference, moving with it, pressures balancing its acceleration and the loads (limb too)."""
     _, y, dy, ddy = reference_at(sig, 0.0, cfg)

@@ -77,7 +77,7 @@ def _encoder_rod(y, sen, key, counter, cfg):  # pragma: no cover - compiled
     return rod_kinematics(th, 0.0, 0.0, cfg.l5_m, cfg.l6_m, cfg.l7_m, cfg.theta_offset_rad)[0]
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, error_model="numpy")
 def measure(st, sen, f, t, k, key, dt, first, meas, cfg):  # pragma: no cover - compiled
     """Sense the state record ``st`` at time t (period index k); write the delayed reading into ``meas``.
 

@@ -376,13 +376,13 @@ V1_TIERS: tuple[str, ...] = ("realistic-v1", "harsh-v1", "harsh-v2")
 TIER_CONFIG_DTYPE = record_dtype(TierConfig)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, error_model="numpy")
 def _count(lo_hi, key, c):  # pragma: no cover - compiled
     """Integer uniform on low..high inclusive."""
     return int(lo_hi[0]) + int(uniform(key, c) * (lo_hi[1] - lo_hi[0] + 1.0))
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, error_model="numpy")
 def _add_window(w, on, off, value):  # pragma: no cover - compiled
     for j in range(N_WINDOWS):
         if w[j, 0] == np.inf:
@@ -392,12 +392,12 @@ def _add_window(w, on, off, value):  # pragma: no cover - compiled
             return
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, error_model="numpy")
 def _signed(lo_hi, key, c):  # pragma: no cover - compiled
     return (1.0 if uniform(key, c + 1) < 0.5 else -1.0) * uniform_in(lo_hi, key, c)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, error_model="numpy")
 def _sensor_fault(f, channel, mode, tc, key, c):  # pragma: no cover - compiled
     """Add one sensor fault of (channel 0..2, mode 0..3) to schedule f."""
     on = uniform_in(tc.fault_onset_s, key, c)
@@ -423,7 +423,7 @@ def _sensor_fault(f, channel, mode, tc, key, c):  # pragma: no cover - compiled
     _add_window(w, on, off, v)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, error_model="numpy")
 def _draw_v1(plant, act, sen, limb, tc, key):  # pragma: no cover - compiled
     """The v1 effects' draw (counters from V1_STREAM); the identity ranges reproduce the v0 records."""
     c = V1_STREAM
@@ -454,7 +454,7 @@ def _draw_v1(plant, act, sen, limb, tc, key):  # pragma: no cover - compiled
     act.valve_damping_ratio = uniform_in(tc.valve_damping_ratio, key, c + 24)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, error_model="numpy")
 def draw_tier(plant, act, sen, limb, faults, tc, key):  # pragma: no cover - compiled
     """Overwrite the chain, limb and tier-fault records with one draw of a tier (counters from TIER_STREAM)."""
     _draw_v1(plant, act, sen, limb, tc, key)

@@ -28,6 +28,16 @@ def test_compare_rejects_a_folder_that_is_not_a_checkout(tmp_path):
     assert "Traceback" not in res.stderr
 
 
+def test_cold_start_rejects_a_folder_that_is_not_a_checkout(tmp_path):
+    res = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "cold_start.py"), "--against", str(tmp_path)],
+        capture_output=True, text=True,
+    )  # fmt: skip
+    assert res.returncode == 2
+    assert "--against must be a checkout of exo-gym" in res.stderr
+    assert "Traceback" not in res.stderr
+
+
 def test_compare_interval_holds_the_paired_median():
     compare = _load("compare")
     rng = random.Random(1)

@@ -65,6 +65,22 @@ def _tier_recorder():
     return mod
 
 
+class _Tiers:
+    """The tier recorder restricted to one of its records (``RECORDS`` in record_tiers.py)."""
+
+    def __init__(self, which: str) -> None:
+        self.rec = _tier_recorder()
+        self.scenarios = self.rec.RECORDS[which][0]
+
+    def runs(self):
+        return self.rec.runs(self.scenarios)
+
+
 def test_v0_tier_trajectories_are_bit_identical_to_the_golden_record():
     """The v0 tiers (realistic, harsh and their paper- variants) as recorded before the v1 effects."""
-    _compare(_tier_recorder(), _recorder(), "tier_digests.json", "tier_samples.npz")
+    _compare(_Tiers("v0"), _recorder(), "tier_digests.json", "tier_samples.npz")
+
+
+def test_v1_tier_trajectories_are_bit_identical_to_the_golden_record():
+    """The v1 tiers (realistic-v1, harsh-v1, harsh-v2) as recorded before the kernel's compile-time restructuring."""
+    _compare(_Tiers("v1"), _recorder(), "v1_tier_digests.json", "v1_tier_samples.npz")

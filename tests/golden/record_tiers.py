@@ -1,11 +1,19 @@
-"""Golden trajectories of the v0 tiers (``realistic``, ``harsh``, ``paper-realistic``, ``paper-harsh``).
+"""Golden trajectories of the tiers, checked by ``tests/exo_gym/test_golden.py``.
 
-Recorded before the v1 tiers' hydraulic effects were added to the kernel, and checked by
-``tests/exo_gym/test_golden.py``: the v0 tier IDs must stay bit for bit as published.
+Two records, each to stay bit for bit as published:
+
+* the v0 tiers (``realistic``, ``harsh``, ``paper-realistic``, ``paper-harsh``), recorded
+  before the v1 tiers' hydraulic effects were added to the kernel (``tier_digests.json``,
+  ``tier_samples.npz``);
+* the v1 tiers (``realistic-v1``, ``harsh-v1``, ``harsh-v2``), recorded before the
+  kernel's compile-time restructuring (the chain's RK4 stages as one loop, the reset path
+  as called functions), which keeps every result (``v1_tier_digests.json``,
+  ``v1_tier_samples.npz``).
+
 Public APIs only (``gym.make``, ``gym.make_vec``, ``baselines.make_controller``), every
 info entry of the v0 tiers, with autoresets in the vector runs.
 
-Re-record only for an intended, explained change: ``python tests/golden/record_tiers.py``.
+Re-record only for an intended, explained change: ``python tests/golden/record_tiers.py [v0|v1]``.
 """
 
 from __future__ import annotations
@@ -19,6 +27,12 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 SCENARIOS = ("realistic", "harsh", "paper-realistic", "paper-harsh")
+V1_SCENARIOS = ("realistic-v1", "harsh-v1", "harsh-v2")
+#: (scenarios, digests file, samples file) of each record
+RECORDS = {
+    "v0": (SCENARIOS, "tier_digests.json", "tier_samples.npz"),
+    "v1": (V1_SCENARIOS, "v1_tier_digests.json", "v1_tier_samples.npz"),
+}
 SEEDS = (0, 1, 2)
 #: Every info key of the v0 tiers (later versions may add keys; these are compared).
 INFO_KEYS = (
@@ -90,33 +104,35 @@ def _vector_run(scenario: str, controller: str | None) -> dict[str, np.ndarray]:
     return rec.arrays()
 
 
-def runs():
-    """Yield ``(name, arrays)`` of every tier golden run."""
-    for scenario in SCENARIOS:
+def runs(scenarios: tuple[str, ...] = SCENARIOS):
+    """Yield ``(name, arrays)`` of every tier golden run of ``scenarios``."""
+    for scenario in scenarios:
         for seed in SEEDS:
             for controller in (None, "blf-chain"):
-                yield f"single/{scenario}/seed{seed}/{controller or 'random-actions'}", _single_run(
-                    scenario, seed, controller
+                yield (
+                    f"single/{scenario}/seed{seed}/{controller or 'random-actions'}",
+                    _single_run(scenario, seed, controller),
                 )
         for controller in (None, "blf-chain"):
             yield f"vector/{scenario}/seeds0-2/{controller or 'random-actions'}", _vector_run(scenario, controller)
 
 
-def main() -> None:
+def main(which: str = "v0") -> None:
     import exo_gym  # noqa: F401
 
     base = _load_base()
+    scenarios, digests_file, samples_file = RECORDS[which]
     digests: dict[str, dict[str, str]] = {}
     samples: dict[str, np.ndarray] = {}
-    for name, arrays in runs():
+    for name, arrays in runs(scenarios):
         d, s = base.summarise(arrays)
         digests[name] = d
         for k, v in s.items():
             samples[f"{name}|{k}"] = v
         print(name, {k: v.shape for k, v in arrays.items() if k in ("obs", "reward")}, file=sys.stderr)
-    (HERE / "tier_digests.json").write_text(json.dumps(digests, indent=1, sort_keys=True) + "\n")
-    np.savez_compressed(HERE / "tier_samples.npz", **samples)
+    (HERE / digests_file).write_text(json.dumps(digests, indent=1, sort_keys=True) + "\n")
+    np.savez_compressed(HERE / samples_file, **samples)
 
 
 if __name__ == "__main__":
-    main()
+    main(*sys.argv[1:])
