@@ -1,22 +1,22 @@
-"""How far the ideal kernel is from what its transcendentals alone cost.
+"""Where the ideal kernel's time goes: its operations counted, its parts measured.
 
 The kernel of the ``random`` scenario (the default ``ExoKneeEHA-v0``) evaluates, per control
 period and env, every load signal's sinusoids at each distinct RK4 stage time
-(2 n_substeps + 1) and the reference's sinusoids with their derivatives (a sine and a cosine
-each), plus a few more (the rod geometry's cosine and sine, an arccosine, the reward's
+(2 n_substeps + 1), advanced from one to the next by rotation (a complex multiply, and
+``sin``/``cos`` afresh every ``PHASOR_RESEED_PERIODS`` periods), and the reference's
+sinusoids with their derivatives (a sine and a cosine each), plus a few more
+transcendentals (the rod geometry's cosine and sine, an arccosine, the reward's
 logarithm). This script
 
-1. counts those transcendentals per env-step from the drawn signal bank (zero-amplitude
-   terms are skipped by the kernel and not counted);
+1. counts those operations per env-step from the drawn signal bank (zero-amplitude terms
+   are skipped by the kernel and not counted);
 2. times one ``math.sin``, ``math.cos``, ``math.log``, ``math.acos`` and ``math.sqrt`` in a
    compiled loop over independent arguments (throughput, the best case for the kernel);
 3. times the bare engine (N envs, serial, one thread) on the ``random`` scenario and on the
    same scenario with every load signal's amplitude drawn as zero (the ablation: the same
-   arithmetic without the loads' sines), so the loads' sinusoids' share is *measured*,
-   not only estimated;
-4. prints ns per env-step against that count, what the step costs without the loads'
-   sines (the bound on the gain of advancing them by rotation), and the size of the
-   per-env records.
+   arithmetic without the loads' sinusoids), so the loads' share is *measured*, not only
+   estimated;
+4. prints ns per env-step against those counts and the size of the per-env records.
 
 Usage: ``python benchmarks/kernel_limit.py [--n 1024] [--seconds 2]`` (pin to one core:
 ``taskset -c 0``). Pendulum-v1's rate in the same process is printed as the yardstick.
@@ -40,9 +40,9 @@ from exo_gym.config import EnvConfig  # noqa: E402
 from exo_gym.disturbances import DISTURBANCE_NAMES  # noqa: E402
 from exo_gym.engine import Engine  # noqa: E402
 from exo_gym.scenarios import RandomScenarioConfig  # noqa: E402
-from exo_gym.signals import N_SINES  # noqa: E402
+from exo_gym.signals import N_SINES, PHASOR_RESEED_PERIODS  # noqa: E402
 
-LOADS = "loads' sines (each signal at 2 n_substeps + 1 stage times)"
+LOADS = "loads' sin + cos afresh (4 a term every PHASOR_RESEED_PERIODS)"
 
 
 @nb.njit
@@ -81,8 +81,8 @@ def op_ns(seconds: float) -> dict[str, float]:
     return res
 
 
-def count_per_step(e: Engine) -> dict[str, float]:
-    """Mean transcendentals per env-step over the batch's drawn episodes."""
+def count_per_step(e: Engine) -> tuple[dict[str, float], float]:
+    """(mean transcendentals per env-step by part, mean load rotations per env-step) over the batch's episodes."""
     sig = e.b.sig
     stages = 2 * int(e.config.n_substeps) + 1
 
@@ -90,13 +90,15 @@ def count_per_step(e: Engine) -> dict[str, float]:
         rows = sig[name]
         return sum((rows[:, 1 + 3 * q] != 0.0).astype(float) for q in range(N_SINES))
 
-    loads = sum(active(n) for n in DISTURBANCE_NAMES) * stages
+    terms = sum(active(n) for n in DISTURBANCE_NAMES)
     ref = active("reference")
-    return {
-        LOADS: float(loads.mean()),
+    rotations = float(terms.mean()) * (stages - 1)
+    counts = {
+        LOADS: float(terms.mean()) * 4.0 / PHASOR_RESEED_PERIODS,
         "reference sin + cos": float(2 * ref.mean()),
         "geometry cos, sin, acos; sqrt; reward log": 5.0,
     }
+    return counts, rotations
 
 
 def engine_ns(config: EnvConfig, n: int, seconds: float) -> tuple[float, Engine]:
@@ -142,7 +144,7 @@ def main() -> None:
     quiet = EnvConfig(random_config=RandomScenarioConfig(disturbance_scale=(0.0, 0.0), leakage_scale=(0.0, 0.0)))
     quiet_ns, _ = engine_ns(quiet, a.n, a.seconds)
     pend = pendulum_rate(a.seconds)
-    counts = count_per_step(e)
+    counts, rotations = count_per_step(e)
     print(f"one thread, N = {a.n}; Pendulum-v1 {pend:,.0f} steps/s ({1e9 / pend:,.0f} ns a step)")
     print("ns per call (compiled loop, independent arguments): " + ", ".join(f"{k} {v:.1f}" for k, v in ops.items()))
     print(f"{'per env-step':58s}{'count':>8s}{'ns (estimate)':>15s}")
@@ -154,23 +156,18 @@ def main() -> None:
         total_est += ns
         print(f"  {name:56s}{c:8.1f}{ns:15.0f}")
     print(f"  {'all transcendentals':56s}{sum(counts.values()):8.1f}{total_est:15.0f}")
-    loads_est = counts[LOADS] * ops["sin"]
-    other_est = total_est - loads_est
     per_env = sum(e.b[j].dtype.itemsize * (e.b[j].size // e.n) for j in range(len(e.b)) if e.b[j].size >= e.n)
+    print(f"  {'loads: rotations (4 multiplies, 2 adds each)':56s}{rotations:8.1f}{'':>15s}")
     print(f"measured: random scenario {full_ns:.0f} ns per env-step ({1e9 / full_ns / pend:.1f}x Pendulum-v1)")
     print(
-        f"measured: the same with every load amplitude zero (no loads' sines) {quiet_ns:.0f} ns:"
-        f" the loads' sines cost {full_ns - quiet_ns:.0f} ns measured ({loads_est:.0f} estimated),"
-        f" {(full_ns - quiet_ns) / full_ns:.0%} of the step"
+        f"measured: the same with every load amplitude zero {quiet_ns:.0f} ns: the loads' sinusoids"
+        f" cost {full_ns - quiet_ns:.0f} ns, {(full_ns - quiet_ns) / full_ns:.0%} of the step"
     )
+    rest = quiet_ns - (total_est - counts[LOADS] * ops["sin"])
     print(
-        f"bound of advancing the loads' sinusoids by rotation (if it cost nothing): {quiet_ns:.0f} ns,"
-        f" {full_ns / quiet_ns:.2f}x today's rate ({1e9 / quiet_ns / pend:.0f}x Pendulum-v1)"
-    )
-    print(
-        f"of those {quiet_ns:.0f} ns, the other {sum(counts.values()) - counts[LOADS]:.0f} transcendentals"
-        f" are about {other_est:.0f} ns; the rest, {quiet_ns - other_est:.0f} ns, is the scalar arithmetic"
-        f" (RK4, valve law, task), the records' loads and stores and the loop"
+        f"the remaining transcendentals are about {total_est - counts[LOADS] * ops['sin']:.0f} ns;"
+        f" the rest, {rest:.0f} ns, is the scalar arithmetic (RK4, valve law, task), the records'"
+        " loads and stores and the loop"
     )
     print(
         f"memory: {per_env} bytes of per-env records ({per_env * e.n / 2**20:.1f} MiB at N = {e.n});"

@@ -42,6 +42,7 @@ CFG_DTYPE = struct_dtype(
         "delta_max": float,
         "random_draw": float,
         "tier_draw": float,
+        "exact_load_sines": float,
         "obs_scale": (float, (_N,)),
         "obs_shift": (float, (_N,)),
         "obs_low": (float, (_N,)),
@@ -84,6 +85,10 @@ class EnvConfig:
     """Observation scale of pressures [Pa]."""
     accel_scale_m_s2: float = 5.0
     """Observation scale of the reference acceleration [m/s^2]."""
+    exact_load_sines: bool = False
+    """The ideal plant's load sinusoids by ``sin`` at every RK4 stage time, as the first kernel
+    did, instead of by rotation (2.2x slower): trajectories bit for bit those of releases before
+    December 20, 2026 (the default differs from them by at most 1e-10 m; docs/performance.md)."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.scenario, str) or self.scenario not in SCENARIOS:
@@ -116,6 +121,9 @@ class EnvConfig:
             "pressure_scale_pa": as_number("pressure_scale_pa", self.pressure_scale_pa, positive=True),
             "accel_scale_m_s2": as_number("accel_scale_m_s2", self.accel_scale_m_s2, positive=True),
         }
+        if not isinstance(self.exact_load_sines, (bool, np.bool_)):
+            raise TypeError(f"exact_load_sines must be True or False, got {self.exact_load_sines!r}")
+        values["exact_load_sines"] = bool(self.exact_load_sines)
         w = self.reward_weights
         if isinstance(w, (str, bytes)) or not hasattr(w, "__len__") or len(w) != 4:
             raise ValueError(
@@ -186,6 +194,7 @@ class EnvConfig:
             "delta_max": self.delta_max,
             "random_draw": float(self.random_draw),
             "tier_draw": float(self.tier_name is not None),
+            "exact_load_sines": float(self.exact_load_sines),
             "obs_scale": scale,
             "obs_shift": shift,
             "obs_low": bound[0],

@@ -19,7 +19,7 @@ import numpy as np
 
 from exo_gym._jit import BatchKernel
 from exo_gym.config import EnvConfig
-from exo_gym.disturbances import SIGNAL_BANK_DTYPE, paper_disturbances
+from exo_gym.disturbances import DISTURBANCE_NAMES, SIGNAL_BANK_DTYPE, paper_disturbances
 from exo_gym.faults import FAULT_DTYPE, fault_values, leak_growth, paper_faults, valve_stuck
 from exo_gym.params import (
     ACTUATION_DTYPE,
@@ -38,6 +38,7 @@ from exo_gym.references import paper_reference
 from exo_gym.rng import STEP_STREAM, mix64, uniform
 from exo_gym.scenarios import draw_random, initial_state_on_reference
 from exo_gym.sensing import delayed_command, measure
+from exo_gym.signals import N_SINES
 from exo_gym.task import INFO_BOOL, INFO_FIELDS, INFO_INT, INFO_REAL, assess, is_terminal, reward_of, write_observation
 from exo_gym.tiers import TIERS, draw_tier
 
@@ -64,6 +65,9 @@ STATE_DTYPE = struct_dtype(
         "valve_rate": float,
         "p1_lag": float,
         "p2_lag": float,
+        # the ideal integrator's load sinusoids advanced by rotation (plant.integrate_period)
+        "load_phasor": (float, (len(DISTURBANCE_NAMES), N_SINES, 4)),
+        "phasor_k": float,
     }
 )
 
@@ -266,7 +270,7 @@ def _step_row(i, b, c, action, full):  # pragma: no cover - compiled
         b.info[i].fault_leak_growth = extra
     else:
         u = h * u_cmd + d
-        hit = integrate_period(st, t0, dt, nsub, u, b.plant[i], b.sig[i], r0, r1, r2)
+        hit = integrate_period(st, k, t0, dt, nsub, u, b.plant[i], b.sig[i], r0, r1, r2, c.exact_load_sines != 0.0)
     b.k[i] += 1
     z = _observe_row(i, b, c, u_cmd, u, h, d, hit, False, full)
     b.reward[i] = reward_of(z, a, c)

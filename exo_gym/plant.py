@@ -73,7 +73,7 @@ import numpy as np
 from exo_gym.disturbances import SIGNAL_BANK_DTYPE
 from exo_gym.geometry import angle_of_rod, rod_kinematics
 from exo_gym.params import PlantParams
-from exo_gym.signals import signal_value
+from exo_gym.signals import PHASOR_RESEED_PERIODS, phasor_advance, phasor_seed, phasor_value, signal_value
 
 __all__ = [
     "ATMOSPHERIC_PA", "GRAVITY_M_S2", "capacitance", "derivatives_v1", "has_limb", "integrate_period", "limb_load",
@@ -101,6 +101,38 @@ def loads_at(sig, t, r_li, r_le1, r_le2):  # pragma: no cover - compiled
         signal_value(sig.q_li_m3_s, t, r_li),
         signal_value(sig.q_le1_m3_s, t, r_le1),
         signal_value(sig.q_le2_m3_s, t, r_le2),
+    )
+
+
+@nb.njit(cache=True, inline="always")
+def _seed_loads(sig, ph, t, step):  # pragma: no cover - compiled
+    """Start the load signals' rotated sinusoids at time t on a grid of ``step`` [s] (signals.phasor_seed)."""
+    phasor_seed(sig.fe_n, t, step, ph[0])
+    phasor_seed(sig.fh_n, t, step, ph[1])
+    phasor_seed(sig.q_li_m3_s, t, step, ph[2])
+    phasor_seed(sig.q_le1_m3_s, t, step, ph[3])
+    phasor_seed(sig.q_le2_m3_s, t, step, ph[4])
+
+
+@nb.njit(cache=True, inline="always")
+def _advance_loads(sig, ph):  # pragma: no cover - compiled
+    """Move the load signals' sinusoids one grid step on."""
+    phasor_advance(sig.fe_n, ph[0])
+    phasor_advance(sig.fh_n, ph[1])
+    phasor_advance(sig.q_li_m3_s, ph[2])
+    phasor_advance(sig.q_le1_m3_s, ph[3])
+    phasor_advance(sig.q_le2_m3_s, ph[4])
+
+
+@nb.njit(cache=True, inline="always")
+def _loads_now(sig, ph, r_li, r_le1, r_le2):  # pragma: no cover - compiled
+    """:func:`loads_at` at the rotated sinusoids' current grid time."""
+    f_ext = phasor_value(sig.fe_n, ph[0], 0.0) + phasor_value(sig.fh_n, ph[1], 0.0)
+    return (
+        f_ext,
+        phasor_value(sig.q_li_m3_s, ph[2], r_li),
+        phasor_value(sig.q_le1_m3_s, ph[3], r_le1),
+        phasor_value(sig.q_le2_m3_s, ph[4], r_le2),
     )
 
 
@@ -417,12 +449,17 @@ def dead_band(u, width):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, inline="always")
-def integrate_period(st, t0, dt, nsub, u, plant, sig, r0, r1, r2):  # pragma: no cover - compiled
-    """Advance state record ``st`` over one control period with an ideal valve and no limb; return hit_stop.
+def integrate_period(st, k, t0, dt, nsub, u, plant, sig, r0, r1, r2, exact):  # pragma: no cover - compiled
+    """Advance state record ``st`` over control period k (from t0 = k dt) with an ideal valve and no limb; return hit_stop.
 
-    The loads are evaluated once per distinct stage time (2 nsub + 1 per period). The four
-    RK4 stages are one loop (fewer copies of the derivatives for numba to inline and compile;
-    the same operations in the same order as the four written out).
+    The loads are evaluated once per distinct stage time (2 nsub + 1 per period), their
+    sinusoids advanced from one stage time to the next by rotation (``st.load_phasor``,
+    :func:`exo_gym.signals.phasor_seed`): computed with ``sin`` at the first period, every
+    :data:`~exo_gym.signals.PHASOR_RESEED_PERIODS` periods and whenever the record was not
+    advanced to period k by the previous call (``st.phasor_k``). With ``exact`` (the
+    config's ``exact_load_sines``) they are ``sin`` at each stage time instead, the first
+    kernel's arithmetic bit for bit. The four RK4 stages are one loop (one copy of the
+    derivatives for numba to inline and compile).
     """
     hs = dt / nsub
     y, v, p1, p2 = st.y_m, st.v_m_s, st.p1_pa, st.p2_pa
@@ -433,18 +470,28 @@ def integrate_period(st, t0, dt, nsub, u, plant, sig, r0, r1, r2):  # pragma: no
     cli = plant.internal_leak_coeff_m3_per_s_pa
     m = plant.mass_kg
     hit = False
-    fa, la, lb, lc = loads_at(sig, t0, r0, r1, r2)
-    for s in range(nsub):
-        t = t0 + s * hs
+    ph = st.load_phasor
+    if exact:
+        fa, la, lb, lc = loads_at(sig, t0, r0, r1, r2)
+    else:
+        if k % PHASOR_RESEED_PERIODS == 0 or st.phasor_k != k:
+            _seed_loads(sig, ph, t0, 0.5 * hs)
+        fa, la, lb, lc = _loads_now(sig, ph, r0, r1, r2)
+    for j in range(nsub):
+        t = t0 + j * hs
         # the four RK4 stages as one loop, so that the derivatives' code exists once (compile
-        # time); the loads are evaluated at the new stage times (mid-step, end) only
+        # time); the loads move on to the next stage time (mid-step, end) at stages 2 and 4
         ky = kv = ka = kb = 0.0  # the previous stage's slope
         sy = sv = sa = sb = 0.0  # k1 + 2 k2 + 2 k3 + k4, summed left to right
         for q in range(4):
             first = q == 0
             h = 0.0 if first else (hs if q == 3 else 0.5 * hs)
-            if q == 1 or q == 3:
-                fa, la, lb, lc = loads_at(sig, t + h, r0, r1, r2)
+            if q == 1 or q == 3:  # the next stage time, t + h
+                if exact:
+                    fa, la, lb, lc = loads_at(sig, t + h, r0, r1, r2)
+                else:
+                    _advance_loads(sig, ph)
+                    fa, la, lb, lc = _loads_now(sig, ph, r0, r1, r2)
             ky, kv, ka, kb = derivatives(
                 y if first else y + h * ky, v if first else v + h * kv, p1 if first else p1 + h * ka,
                 p2 if first else p2 + h * kb, u, plant, fa, la, lb, lc, cli, m,
@@ -462,6 +509,7 @@ def integrate_period(st, t0, dt, nsub, u, plant, sig, r0, r1, r2):  # pragma: no
         y, v, p1, p2, hit = _project(y, v, p1, p2, ymin, ymax, pch, prl, hit)
     st.y_m, st.v_m_s, st.p1_pa, st.p2_pa = y, v, p1, p2
     st.valve = u
+    st.phasor_k = -1.0 if exact else k + 1
     return hit
 
 
@@ -482,7 +530,9 @@ def _project(y, v, p1, p2, ymin, ymax, pch, prl, hit):  # pragma: no cover - com
 
 
 @nb.njit(cache=True, inline="always")
-def _stage(t, s, y, v, p1, p2, st, u, stuck, cli, plant, act, limb, sig, cfg, r0, r1, r2, v1, k, wearer, tau_w):  # pragma: no cover
+def _stage(
+    t, s, y, v, p1, p2, st, u, stuck, cli, plant, act, limb, sig, cfg, r0, r1, r2, v1, k, wearer, tau_w
+):  # pragma: no cover
     """Derivatives of the full model (valve dynamics, dead band, limb; v1 effects if ``v1``) at stage time t.
 
     ``s`` is the time into the period, ``k`` the land gain, ``tau_w`` the wearer's torque (used if
@@ -492,7 +542,9 @@ def _stage(t, s, y, v, p1, p2, st, u, stuck, cli, plant, act, limb, sig, cfg, r0
     if stuck:
         opening = st.valve
     elif act.valve_natural_frequency_rad_s > 0.0:
-        opening = valve_opening2(s, st.valve, st.valve_rate, u, act.valve_natural_frequency_rad_s, act.valve_damping_ratio)[0]
+        opening = valve_opening2(
+            s, st.valve, st.valve_rate, u, act.valve_natural_frequency_rad_s, act.valve_damping_ratio
+        )[0]
     else:
         opening = valve_opening(s, st.valve, u, act.valve_tau_s, act.valve_rate_limit_fs_per_s * cfg.u_max)
     q_in = dead_band(opening, act.valve_deadband_frac * cfg.u_max)

@@ -15,10 +15,14 @@ from dataclasses import dataclass, field
 import numba as nb
 import numpy as np
 
-__all__ = ["N_SINES", "SIGNAL_WIDTH", "Signal", "Sine"]
+__all__ = ["N_SINES", "PHASOR_RESEED_PERIODS", "SIGNAL_WIDTH", "Signal", "Sine"]
 
 N_SINES = 3
 SIGNAL_WIDTH = 2 + 3 * N_SINES
+#: A signal's sinusoids advanced by rotation are computed afresh with ``sin`` and ``cos``
+#: every this many control periods (bounds the rounding drift of the rotations; see
+#: :func:`phasor_seed`).
+PHASOR_RESEED_PERIODS = 64
 
 
 @nb.njit(cache=True, inline="always")
@@ -48,6 +52,49 @@ def signal_derivatives(row, t):  # pragma: no cover - compiled
             ds += a * w * math.cos(arg)
             dds -= a * w * w * sn
     return s, ds, dds
+
+
+@nb.njit(cache=True, inline="always")
+def phasor_seed(row, t, step, ph):  # pragma: no cover - compiled
+    """Start the rotation of a row's sinusoids at time t, on a grid of spacing ``step`` [s].
+
+    ``ph[k] = (sin(w_k t + p_k), cos(w_k t + p_k), sin(w_k step), cos(w_k step))``. Each
+    :func:`phasor_advance` then moves the first pair one ``step`` on by a complex multiply
+    (4 multiplies, 2 adds). Error: each rotation adds at most a few units in the last place
+    to the pair, in phase and in magnitude, so after m rotations the values differ from
+    ``sin`` by about ``m * 2e-16`` times the amplitude; reseeded every
+    :data:`PHASOR_RESEED_PERIODS` periods (m <= 4 * 64 at 2 RK4 substeps), at most about
+    1e-13 of the amplitude (tested against ``sin`` over 10 s episodes).
+    """
+    for k in range(N_SINES):
+        if row[1 + 3 * k] != 0.0:
+            w = row[2 + 3 * k]
+            arg = w * t + row[3 + 3 * k]
+            ph[k, 0] = math.sin(arg)
+            ph[k, 1] = math.cos(arg)
+            ph[k, 2] = math.sin(w * step)
+            ph[k, 3] = math.cos(w * step)
+
+
+@nb.njit(cache=True, inline="always")
+def phasor_advance(row, ph):  # pragma: no cover - compiled
+    """Move a row's sinusoids one grid step on (see :func:`phasor_seed`)."""
+    for k in range(N_SINES):
+        if row[1 + 3 * k] != 0.0:
+            sn, cs, ds, dc = ph[k, 0], ph[k, 1], ph[k, 2], ph[k, 3]
+            ph[k, 0] = sn * dc + cs * ds
+            ph[k, 1] = cs * dc - sn * ds
+
+
+@nb.njit(cache=True, inline="always")
+def phasor_value(row, ph, r):  # pragma: no cover - compiled
+    """s(t) of a packed row from its rotated sinusoids, with held uniform r for the random term."""
+    s = row[0] + row[SIGNAL_WIDTH - 1] * r
+    for k in range(N_SINES):
+        a = row[1 + 3 * k]
+        if a != 0.0:
+            s += a * ph[k, 0]
+    return s
 
 
 @dataclass(frozen=True, slots=True)

@@ -17,8 +17,9 @@ from exo_gym.params import ActuationParams  # noqa: E402
 from exo_gym.plant import integrate_period, integrate_period_chain, land_gain, orifice_substeps  # noqa: E402
 from exo_gym.symbolic import SymbolicModel  # noqa: E402
 
-#: Relative agreement of one period with the kernel: bit for bit on the ideal tiers; a few ulps on the chain.
-TOL = {"paper": 0.0, "random": 0.0, "realistic": 1e-14, "harsh": 1e-14}
+#: Relative agreement of one period with the kernel: a few ulps (the ideal kernel advances the
+#: loads' sinusoids by rotation within the period, the model calls ``sin``; measured 5.6e-16).
+TOL = {"paper": 1e-14, "random": 1e-14, "realistic": 1e-14, "harsh": 1e-14}
 
 
 @nb.njit(cache=True)
@@ -27,7 +28,8 @@ def _kernel(st, t0, dt, nsub, u, stuck, extra, plant, act, limb, sig, cfg, r0, r
         return integrate_period_chain(
             st[0], t0, dt, nsub, u, stuck, extra, plant[0], act[0], limb[0], sig[0], cfg[0], r0, r1, r2
         )
-    return integrate_period(st[0], t0, dt, nsub, u, plant[0], sig[0], r0, r1, r2)
+    # period index -1: no previous period advanced this record, so the loads are computed afresh
+    return integrate_period(st[0], -1, t0, dt, nsub, u, plant[0], sig[0], r0, r1, r2, False)
 
 
 def _set(p: np.ndarray, m: SymbolicModel, **values: float) -> None:
@@ -120,7 +122,9 @@ def test_delay_buffer_reproduces_env_steps(scenario: str) -> None:
         xn = np.asarray(m.period(m.substeps(x, u, p))(x, u, eng.b.k[0] * env.dt, p)[0]).ravel()
         _, _, term, _, info = env.step(np.array([a], dtype=np.float32))
         true = m.state_from_env(env)
-        worst = max(worst, float(np.max(np.abs(xn[:n_state] - true[:n_state]) / np.maximum(np.abs(true[:n_state]), 1e-3))))
+        worst = max(
+            worst, float(np.max(np.abs(xn[:n_state] - true[:n_state]) / np.maximum(np.abs(true[:n_state]), 1e-3)))
+        )
         np.testing.assert_array_equal(xn[n_state:], true[n_state:])  # the buffer (and the reflex) exactly
         assert info["u_cmd"] == u
         if term:
@@ -175,7 +179,9 @@ def _kernel_v1(st, t0, dt, nsub, u, stuck, extra, plant, act, limb, sig, cfg, r0
     if plant[0].supply_pressure_pa > 0.0:
         k = land_gain(plant[0])
         n = orifice_substeps(nsub, dt, k, max(abs(st[0].valve), abs(u)), st[0].y_m, st[0].p1_pa, st[0].p2_pa, plant[0])
-    hit = integrate_period_chain(st[0], t0, dt, nsub, u, stuck, extra, plant[0], act[0], limb[0], sig[0], cfg[0], r0, r1, r2)
+    hit = integrate_period_chain(
+        st[0], t0, dt, nsub, u, stuck, extra, plant[0], act[0], limb[0], sig[0], cfg[0], r0, r1, r2
+    )
     return hit, n
 
 
@@ -201,7 +207,9 @@ def test_v1_period_matches_kernel(scenario: str) -> None:
         p0 = m.params_from_env(env)
         pl = b.plant[0]
         pv = dict(zip(m.param_names, p0, strict=True))
-        assert pv["plant.supply_pressure_pa"] > 0 and pv["plant.coulomb_friction_n"] > 0 and pv["plant.air_fraction"] > 0
+        assert (
+            pv["plant.supply_pressure_pa"] > 0 and pv["plant.coulomb_friction_n"] > 0 and pv["plant.air_fraction"] > 0
+        )
         for _ in range(20):
             y = rng.uniform(pl["stroke_min_m"] - 1e-4, pl["stroke_max_m"] + 1e-4)
             v = rng.choice([rng.uniform(-0.3, 0.3), rng.uniform(-0.02, 0.02)])  # the Stribeck zone too
@@ -219,7 +227,9 @@ def test_v1_period_matches_kernel(scenario: str) -> None:
             _set(p, m, **{"fault.h": h, "fault.delta": d, "fault.extra_cli": extra, "fault.stuck": float(stuck)})
             _set(p, m, **{"rand.li": r[0], "rand.le1": r[1], "rand.le2": r[2]})
             if rng.random() < 0.3:  # inside the resistance window
-                t0 = rng.uniform(pv["limb.resistance_on_s"], max(pv["limb.resistance_off_s"], pv["limb.resistance_on_s"]))
+                t0 = rng.uniform(
+                    pv["limb.resistance_on_s"], max(pv["limb.resistance_off_s"], pv["limb.resistance_on_s"])
+                )
             st = np.zeros(1, STATE_DTYPE)
             st[0]["y_m"], st[0]["v_m_s"], st[0]["p1_pa"], st[0]["p2_pa"], st[0]["valve"] = y, v, p1, p2, valve
             st[0]["reflex"] = reflex

@@ -11,6 +11,14 @@ decimated copy of the float arrays (to say *where* a mismatch starts).
 Re-record only when a change of behaviour is intended and explained in the commit:
 ``python tests/golden/record.py``.
 
+Re-recorded once since (``digests.json``, ``samples.npz``): the ideal integrator now
+advances the load signals' sinusoids by rotation instead of calling ``sin`` at every RK4
+stage time (2.2x fewer ns per env-step), which changes results in the last bits. The first
+version's record stays as ``digests_db9af2b.json`` and ``samples_db9af2b.npz``: the test
+checks the default kernel against it within stated tolerances (|delta y| <= 1e-9 m over
+the full runs; every termination, truncation and reset at the same step), and the kernel
+with ``exact_load_sines=True`` against it bit for bit.
+
 One intended change since db9af2b: in the residual SB3 VecEnv runs, the last entry of
 ``terminal_obs`` (the base action) is now the base action on the terminal observation,
 as :class:`exo_gym.wrappers.ResidualAction` gives it, not the one of the tick before.
@@ -55,6 +63,8 @@ SINGLE_STEPS = {"paper": 10_000, "random": 4_000}  # paper: through both fault w
 VECTOR_STEPS = 3_000
 VECTOR_HORIZON = 1_200  # truncation inside the run, so autoreset is exercised
 DECIMATE = 97
+#: Extra keyword arguments of every env the runs make (the test sets ``exact_load_sines``).
+ENV_KWARGS: dict = {}
 
 
 def _digest(a: np.ndarray) -> str:
@@ -82,7 +92,7 @@ class _Recorder:
 def _single_run(scenario: str, seed: int, controller: str | None) -> dict[str, np.ndarray]:
     from baselines import make_controller
 
-    env = gym.make(ENV_ID, scenario=scenario)
+    env = gym.make(ENV_ID, scenario=scenario, **ENV_KWARGS)
     rec = _Recorder()
     obs, info = env.reset(seed=seed)
     rec.add(obs=obs)
@@ -114,6 +124,7 @@ def _vector_run(scenario: str, controller: str | None) -> dict[str, np.ndarray]:
         vectorization_mode="vector_entry_point",
         scenario=scenario,
         max_episode_steps=VECTOR_HORIZON,
+        **ENV_KWARGS,
     )
     rec = _Recorder()
     obs, info = venv.reset(seed=list(SEEDS))
@@ -147,9 +158,10 @@ def _sb3_run(scenario: str, residual: bool) -> dict[str, np.ndarray]:
             decision_period=3,
             scenario=scenario,
             max_episode_steps=VECTOR_HORIZON // 3,
+            **ENV_KWARGS,
         )
     else:
-        venv = ExoKneeSB3VecEnv(n, scenario=scenario, max_episode_steps=VECTOR_HORIZON)
+        venv = ExoKneeSB3VecEnv(n, scenario=scenario, max_episode_steps=VECTOR_HORIZON, **ENV_KWARGS)
     venv.seed(SEEDS[0])
     rec = _Recorder()
     obs = venv.reset()

@@ -1,0 +1,85 @@
+"""The load sinusoids advanced by rotation (exo_gym.signals.phasor_*) against ``sin``."""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+import pytest
+
+from exo_gym.signals import N_SINES, PHASOR_RESEED_PERIODS, SIGNAL_WIDTH, phasor_advance, phasor_seed, phasor_value
+
+
+@nb.njit(cache=True)
+def _worst_error(row, dt, nsub, periods, reseed):  # pragma: no cover - compiled
+    """Max |rotated - sin| over every stage time of ``periods`` periods, as integrate_period schedules them."""
+    ph = np.zeros((N_SINES, 4))
+    step = 0.5 * dt / nsub
+    worst = 0.0
+    for k in range(periods):
+        t0 = k * dt
+        if k % reseed == 0:
+            phasor_seed(row, t0, step, ph)
+        for m in range(2 * nsub + 1):
+            if m > 0:
+                phasor_advance(row, ph)
+            t = t0 + m * step
+            exact = row[0]
+            for q in range(N_SINES):
+                a = row[1 + 3 * q]
+                if a != 0.0:
+                    exact += a * math.sin(row[2 + 3 * q] * t + row[3 + 3 * q])
+            worst = max(worst, abs(phasor_value(row, ph, 0.0) - exact))
+        # the period's last stage time is the next period's first: the record carries over
+    return worst
+
+
+def _row(rng: np.random.Generator) -> np.ndarray:
+    row = np.zeros(SIGNAL_WIDTH)
+    row[0] = rng.uniform(-1, 1)
+    for q in range(N_SINES):
+        row[1 + 3 * q : 4 + 3 * q] = rng.uniform(0.1, 3.0), rng.uniform(0.5, 30.0), rng.uniform(0, 2 * math.pi)
+    return row
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_rotation_stays_within_1e_13_of_sin_over_a_10_s_episode(seed):
+    row = _row(np.random.default_rng(seed))
+    amplitude = float(np.sum(np.abs(row[1:-1:3])))
+    worst = _worst_error(row, 5e-4, 2, 20_000, PHASOR_RESEED_PERIODS)
+    assert worst <= 1e-13 * amplitude, worst
+
+
+def _long_run_bound(row: np.ndarray, t_end: float) -> float:
+    """1e-13 of the amplitude, plus the rounding of the time argument itself.
+
+    ``sin(w t + p)`` in float64 is exact only to the rounding of its argument, about
+    ``|w t| * 2^-52``; reseeding at t0 and stepping to t0 + m * step rounds it differently,
+    so over long runs the two agree to a few units of that (the first kernel had the same
+    rounding; it is the time's precision, not the rotation's drift).
+    """
+    amplitude = float(np.sum(np.abs(row[1:-1:3])))
+    w_max = float(np.max(row[2:-1:3]))
+    return amplitude * (1e-13 + 4 * np.finfo(float).eps * w_max * t_end)
+
+
+def test_rotation_does_not_drift_over_long_runs():
+    """1000 s (2 M periods): the reseeding keeps the error at the time argument's own rounding."""
+    row = _row(np.random.default_rng(9))
+    assert _worst_error(row, 5e-4, 2, 2_000_000, PHASOR_RESEED_PERIODS) <= _long_run_bound(row, 1000.0)
+
+
+def test_without_reseeding_the_rotation_drifts_which_is_why_it_reseeds():
+    """The check above can fail: with no reseed in 2 M periods the error grows ten times past the bound."""
+    row = _row(np.random.default_rng(9))
+    assert _worst_error(row, 5e-4, 2, 2_000_000, 10**9) > 5 * _long_run_bound(row, 1000.0)
+
+
+def test_zero_amplitude_terms_are_skipped_like_sin():
+    row = np.zeros(SIGNAL_WIDTH)
+    row[0], row[-1] = 2.0, 0.5
+    ph = np.full((N_SINES, 4), np.nan)  # never read for a zero-amplitude term
+    phasor_seed(row, 1.0, 1e-4, ph)
+    phasor_advance(row, ph)
+    assert phasor_value(row, ph, 0.25) == 2.0 + 0.5 * 0.25
