@@ -42,7 +42,7 @@ from exo_gym.engine import Engine  # noqa: E402
 from exo_gym.scenarios import RandomScenarioConfig  # noqa: E402
 from exo_gym.signals import N_SINES, PHASOR_RESEED_PERIODS  # noqa: E402
 
-LOADS = "loads' sin + cos afresh (4 a term every PHASOR_RESEED_PERIODS)"
+LOADS = "loads' sin, cos afresh (4 a term per reseed)"
 
 
 @nb.njit
