@@ -28,8 +28,11 @@ env's records: it is **privileged** (``privileged = True``) and only a bound.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import math
 import os
+import shutil
+import subprocess
 import tempfile
 import time
 from typing import Any
@@ -136,24 +139,51 @@ def solve_soft_band_qp(
     return start if flag < 1 or not np.all(np.isfinite(sol)) else sol
 
 
+#: C compiler flags of the compiled functions: -O2 without fast-math (IEEE arithmetic in the
+#: order CasADi writes it, no FMA contraction), so the results are those of CasADi's virtual
+#: machine bit for bit (tested); -fno-math-errno only lets sqrt compile to one instruction.
+_CFLAGS = ("-O2", "-fno-math-errno", "-ffp-contract=off", "-fPIC", "-shared")
+
+
+def _compile(name: str, functions: list) -> dict[str, Any]:
+    """``functions`` generated to one C file, compiled once and loaded: ``{name: casadi.Function}``.
+
+    The library is cached in the temporary directory under the hash of its source and the
+    compiler flags (a second process, or a second controller of the same model, loads it
+    instead of compiling again: about 20 s per model at -O2); nothing is written to the
+    working directory.
+    """
+    import casadi as ca
+
+    cg = ca.CodeGenerator(name + ".c", {"with_header": False})
+    for f in functions:
+        cg.add(f)
+    src = cg.dump()
+    cc = shutil.which("cc") or shutil.which("gcc") or "cc"
+    key = hashlib.sha256("\n".join([src, cc, *_CFLAGS, ca.__version__]).encode()).hexdigest()[:20]
+    lib = os.path.join(tempfile.gettempdir(), f"exo_gym_{name}_{key}.so")
+    if not os.path.isfile(lib):
+        with tempfile.TemporaryDirectory(prefix="exo_gym_mpc_") as tmp:
+            c_file = os.path.join(tmp, name + ".c")
+            with open(c_file, "w") as fh:
+                fh.write(src)
+            out = os.path.join(tmp, name + ".so")
+            subprocess.run([cc, *_CFLAGS, c_file, "-o", out, "-lm"], check=True, capture_output=True)
+            os.replace(out, lib)  # atomic: a concurrent process loads either no library or a whole one
+    return {f.name(): ca.external(f.name(), lib) for f in functions}
+
+
 class _Compiled:
-    """A CasADi function compiled to C once (CasADi's JIT through the system compiler), called through its buffers.
+    """A compiled CasADi function called through its buffers (``Function.buffer()``).
 
     A ``casadi.Function`` called with numpy arrays costs about 80-250 us of conversion on this
     class of machine, and CasADi's virtual machine about 25 ns per instruction; compiled and
-    called through ``Function.buffer()`` the EKF's step takes about 16 us (measured on the
-    harsh tier's 11-state model). Outputs are dense, column-major; the returned arrays are
-    reused by the next call.
+    called through its buffers, the call costs what the C code costs. Outputs are dense,
+    column-major; the returned arrays are reused by the next call.
     """
 
-    def __init__(self, name: str, inputs: list, outputs: list, jit: bool = True) -> None:
-        import casadi as ca
-
-        outs = [ca.densify(o) for o in outputs]
-        # The generated C file and its library go to the temporary directory, not the working one.
-        jit_options = {"flags": ["-O1"], "verbose": False, "directory": tempfile.gettempdir() + os.sep}
-        opts = {"jit": True, "compiler": "shell", "jit_options": jit_options} if jit else {}
-        self.fun = ca.Function(name, inputs, outs, opts)
+    def __init__(self, fun: Any) -> None:
+        self.fun = fun
         self._buf, self._eval = self.fun.buffer()
         self._args = [np.zeros(self.fun.nnz_in(i)) for i in range(self.fun.n_in())]
         self._res = [np.zeros(self.fun.nnz_out(i)) for i in range(self.fun.n_out())]
@@ -213,42 +243,60 @@ class _Functions:
         pe = ca.vertcat(*pe)
         xn = m.F(x, u, t0, pe)[0]
         zn = ca.vertcat(xn / self.sx, z[nx:])
-        #: (z_next, dz_next/dz, dz_next/du): the EKF's transition and the MPC's linearisation
-        self.step = _Compiled("exo_mpc_step", [z, u, t0, p], [zn, ca.jacobian(zn, z), ca.jacobian(zn, u)])
-        self.accel = _Compiled("exo_mpc_accel", [z, t0, p], [m.f(x, 0.0, t0, pe)[1]], jit=False)
+        J, Bu = ca.jacobian(zn, z), ca.jacobian(zn, u)
+        d = ca.densify
+        #: (z_next, dz_next/dz, dz_next/du) as an SX function: the EKF's transition and the MPC's linearisation
+        self.step_sx = ca.Function("exo_mpc_step", [z, u, t0, p], [d(zn), d(J), d(Bu)])
+        #: the same, with the Jacobians' rows and columns of the plant and command states only (the
+        #: random walks' columns multiply zeros in the rollout); the same expressions, pruned
+        self.step_x_sx = ca.Function("exo_mpc_step_x", [z, u, t0, p], [d(zn), d(J[:nx, :nx]), d(Bu[:nx])])
+        self.tag = hashlib.sha256(repr((repr(config), chain, delay, v1)).encode()).hexdigest()[:12]
+        self.step = _Compiled(_compile(f"mpc_step_{self.tag}", [self.step_sx])["exo_mpc_step"])
+        self.accel = _Compiled(ca.Function("exo_mpc_accel", [z, t0, p], [d(m.f(x, 0.0, t0, pe)[1])]))
         self.nx, self.nz = nx, nz
         self._rollouts: dict[tuple[int, float], _Compiled] = {}
 
-    def rollout(self, horizon: int, u_max: float) -> _Compiled:
+    def rollout_graph(self, horizon: int, u_max: float, reference: bool = False) -> Any:
         """``(z0, a_bar, t0, p) -> (positions [m], their Jacobian in the actions, velocities [m/s], theirs)``.
 
         The model is rolled out under ``a_bar`` (actions, ``u_c = u_max a``) and linearised
         along that predicted trajectory: ``G[j, i] = dy_{j+1} / da_i`` through the chain rule
-        of the periods' Jacobians (one CasADi MX graph over the compiled period).
+        of the periods' Jacobians, ``M_{j+1} = A_j M_j + B_j E_j`` (an MX graph over the period).
+        The sensitivities of the random walks (force, h, delta) to the actions are zero, so the
+        product runs over the plant and command states only; ``reference=True`` builds it over
+        the whole augmented state (the same numbers, but for the sign of exact zeros).
         """
+        import casadi as ca
+
+        n = int(horizon)
+        nr = self.nz if reference else self.nx
+        step = self.step_sx if reference else self.step_x_sx
+        z0 = ca.MX.sym("z0", self.nz)
+        a = ca.MX.sym("a", n)
+        t0 = ca.MX.sym("t0")
+        p = ca.MX.sym("p", self.model.n_p)
+        z, M = z0, ca.MX(nr, n)
+        ys, rows, vs, vrows = [], [], [], []
+        for j in range(n):
+            zn, A, B = step(z, u_max * a[j], t0 + j * self.dt, p)
+            E = np.zeros((1, n))
+            E[0, j] = u_max
+            M = ca.mtimes(A, M) + ca.mtimes(B, ca.DM(E))
+            ys.append(zn[0] * self.sx[0])
+            rows.append(M[0, :] * self.sx[0])
+            vs.append(zn[1] * self.sx[1])
+            vrows.append(M[1, :] * self.sx[1])
+            z = zn
+        outs = [ca.densify(o) for o in (ca.vertcat(*ys), ca.vertcat(*rows), ca.vertcat(*vs), ca.vertcat(*vrows))]
+        return ca.Function("exo_mpc_rollout", [z0, a, t0, p], outs)
+
+    def rollout(self, horizon: int, u_max: float) -> _Compiled:
+        """:meth:`rollout_graph`, compiled to C (with the period's code) once per horizon and input scale."""
         key = (int(horizon), float(u_max))
         if key not in self._rollouts:
-            import casadi as ca
-
-            n = int(horizon)
-            z0 = ca.MX.sym("z0", self.nz)
-            a = ca.MX.sym("a", n)
-            t0 = ca.MX.sym("t0")
-            p = ca.MX.sym("p", self.model.n_p)
-            z, M = z0, ca.MX(self.nz, n)
-            ys, rows, vs, vrows = [], [], [], []
-            for j in range(n):
-                zn, A, B = self.step.fun(z, u_max * a[j], t0 + j * self.dt, p)
-                E = np.zeros((1, n))
-                E[0, j] = u_max
-                M = ca.mtimes(A, M) + ca.mtimes(B, ca.DM(E))
-                ys.append(zn[0] * self.sx[0])
-                rows.append(M[0, :] * self.sx[0])
-                vs.append(zn[1] * self.sx[1])
-                vrows.append(M[1, :] * self.sx[1])
-                z = zn
-            outs = [ca.vertcat(*ys), ca.vertcat(*rows), ca.vertcat(*vs), ca.vertcat(*vrows)]
-            self._rollouts[key] = _Compiled("exo_mpc_rollout", [z0, a, t0, p], outs, jit=False)
+            f = self.rollout_graph(horizon, u_max)
+            lib = _compile(f"mpc_rollout_{self.tag}_{key[0]}", [f])
+            self._rollouts[key] = _Compiled(lib["exo_mpc_rollout"])
         return self._rollouts[key]
 
 

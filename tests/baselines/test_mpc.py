@@ -93,3 +93,24 @@ def test_oracle_is_labelled_privileged_and_tracks() -> None:
         assert not term
         worst = max(worst, abs(info["error"]))
     assert worst < 0.2 * env.k_c
+
+
+def test_the_compiled_rollout_is_the_reference_graph() -> None:
+    """The rollout compiled to C (over the plant states only) gives the MX graph's numbers on CasADi's VM."""
+    env = ExoKneeEHAEnv("realistic-v1")
+    c = MPCController(env)
+    obs, _ = env.reset(seed=1000)
+    c.reset(1)
+    fn = c._fn
+    roll = fn.rollout(c.horizon, c.u_max)
+    ref = fn.rollout_graph(c.horizon, c.u_max, reference=True)
+    for _ in range(3):
+        for _ in range(40):
+            obs = env.step(c.predict(obs)[0])[0]
+        r = c._rows_state[0]
+        a_bar = np.r_[r["a"][1:], r["a"][-1]]
+        got = [np.array(x, copy=True) for x in roll(r["z"], a_bar, 0.0, c._p_nom)]
+        want = [np.array(x).reshape(g.shape) for x, g in zip(ref(r["z"], a_bar, 0.0, c._p_nom), got, strict=True)]
+        for g, w in zip(got, want, strict=True):
+            assert np.all(np.isfinite(g)) and np.any(g != 0.0)
+            np.testing.assert_allclose(g, w, rtol=1e-12, atol=1e-12 * np.max(np.abs(w)))
