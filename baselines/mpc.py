@@ -122,8 +122,6 @@ def solve_soft_band_qp(
     ``+-(margin + s)``. Returns the solution, or ``(clip(a_bar), 0)`` where daqp finds none
     (the solve time is appended to ``times``).
     """
-    import daqp
-
     n, m = a_bar.size, e0r.size
     A = np.zeros((2 * m, n + 1))
     A[:m, :n] = Gr
@@ -133,8 +131,18 @@ def solve_soft_band_qp(
     bu = np.concatenate([np.ones(n), [1e3], margin - e0r, np.full(m, 1e30)])
     bl = np.concatenate([-np.ones(n), [0.0], np.full(m, -1e30), -margin - e0r])
     start = np.append(np.clip(a_bar, -1.0, 1.0), 0.0)
+    return _daqp(H, f, A, bu, bl, np.zeros(n + 1 + 2 * m, dtype=np.int32), start, times)
+
+
+def _daqp(
+    H: np.ndarray, f: np.ndarray, A: np.ndarray, bu: np.ndarray, bl: np.ndarray, sense: np.ndarray,
+    start: np.ndarray, times: list,
+) -> np.ndarray:  # fmt: skip
+    """Solve the QP of :func:`solve_soft_band_qp` with daqp from ``start`` (``start`` where daqp finds no solution)."""
+    import daqp
+
     tic = time.perf_counter()
-    sol, _, flag, _ = daqp.solve(H, f, A, bu, bl, np.zeros(n + 1 + 2 * m, dtype=np.int32), primal_start=start)
+    sol, _, flag, _ = daqp.solve(H, f, A, bu, bl, sense, primal_start=start)
     times.append(time.perf_counter() - tic)
     return start if flag < 1 or not np.all(np.isfinite(sol)) else sol
 
@@ -251,10 +259,66 @@ class _Functions:
         #: random walks' columns multiply zeros in the rollout); the same expressions, pruned
         self.step_x_sx = ca.Function("exo_mpc_step_x", [z, u, t0, p], [d(zn), d(J[:nx, :nx]), d(Bu[:nx])])
         self.tag = hashlib.sha256(repr((repr(config), chain, delay, v1)).encode()).hexdigest()[:12]
-        self.step = _Compiled(_compile(f"mpc_step_{self.tag}", [self.step_sx])["exo_mpc_step"])
         self.accel = _Compiled(ca.Function("exo_mpc_accel", [z, t0, p], [d(m.f(x, 0.0, t0, pe)[1])]))
         self.nx, self.nz = nx, nz
         self._rollouts: dict[tuple[int, float], _Compiled] = {}
+        self._qps: dict[tuple, _Compiled] = {}
+        self._ekf: _Compiled | None = None
+
+    @property
+    def step(self) -> _Compiled:
+        """:attr:`step_sx` compiled (on first use)."""
+        if getattr(self, "_step", None) is None:
+            self._step = _Compiled(_compile(f"mpc_step_{self.tag}", [self.step_sx])["exo_mpc_step"])
+        return self._step
+
+    def ekf_graph(self) -> Any:
+        """One period of the extended Kalman filter, ``(z, u, p, P, q, r, y, allow, g2) -> (z+, P+, used)``.
+
+        Prediction through :attr:`step_sx` (``P = A P A' + diag(q)``), then the correction with
+        the sensed position and pressures ``y`` (scaled as ``z``; measurement noise variances
+        ``r``): channel ``j`` is not used when its innovation exceeds ``sqrt(g2)`` standard
+        deviations and ``allow[j]`` is 1. The unused channels' rows of the measurement matrix are
+        zero (so their gains are zero); Joseph form; ``h`` kept in [0.2, 1].
+        """
+        import casadi as ca
+
+        nz, nx = self.nz, self.nx
+        z, u, p = ca.SX.sym("z", nz), ca.SX.sym("u"), ca.SX.sym("p", self.model.n_p)
+        Pv, q, r = ca.SX.sym("P", nz * nz), ca.SX.sym("q", nz), ca.SX.sym("r", 3)
+        y, allow, g2 = ca.SX.sym("y", 3), ca.SX.sym("allow", 3), ca.SX.sym("g2")
+        zn, A, _ = self.step_sx(z, u, 0.0, p)
+        P = ca.mtimes(ca.mtimes(A, ca.reshape(Pv, nz, nz)), A.T) + ca.diag(q)
+        idx = (0, 2, 3)
+        innov = y - ca.vertcat(*[zn[i] for i in idx])
+        w = ca.vertcat(
+            *[
+                ca.if_else(ca.logic_and(innov[j] ** 2 > g2 * (P[idx[j], idx[j]] + r[j]), allow[j] != 0), 0.0, 1.0)
+                for j in range(3)
+            ]
+        )
+        Hm = np.zeros((3, nz))
+        Hm[0, 0] = Hm[1, 2] = Hm[2, 3] = 1.0
+        H = ca.mtimes(ca.diag(w), ca.DM(Hm))
+        Rw = ca.diag(w * r)
+        S = ca.mtimes(ca.mtimes(H, P), H.T) + Rw + ca.diag(1.0 - w)
+        K = ca.solve(S, ca.mtimes(H, P)).T
+        zc = zn + ca.mtimes(K, w * innov)
+        IKH = ca.DM.eye(nz) - ca.mtimes(K, H)
+        Pc = ca.mtimes(ca.mtimes(IKH, P), IKH.T) + ca.mtimes(ca.mtimes(K, Rw), K.T)
+        h = zc[nx + 1]
+        h = ca.if_else(0.2 > h, 0.2, h)  # max(h, 0.2) and min(., 1.0) as Python's (a NaN stays NaN)
+        h = ca.if_else(1.0 < h, 1.0, h)
+        zc = ca.vertcat(zc[: nx + 1], h, zc[nx + 2 :])
+        d = ca.densify
+        return ca.Function("exo_mpc_ekf", [z, u, p, Pv, q, r, y, allow, g2], [d(zc), d(ca.vec(Pc)), d(w)])
+
+    @property
+    def ekf(self) -> _Compiled:
+        """:meth:`ekf_graph` compiled (on first use)."""
+        if self._ekf is None:
+            self._ekf = _Compiled(_compile(f"mpc_ekf_{self.tag}", [self.ekf_graph()])["exo_mpc_ekf"])
+        return self._ekf
 
     def rollout_graph(self, horizon: int, u_max: float, reference: bool = False) -> Any:
         """``(z0, a_bar, t0, p) -> (positions [m], their Jacobian in the actions, velocities [m/s], theirs)``.
@@ -298,6 +362,49 @@ class _Functions:
             lib = _compile(f"mpc_rollout_{self.tag}_{key[0]}", [f])
             self._rollouts[key] = _Compiled(lib["exo_mpc_rollout"])
         return self._rollouts[key]
+
+    def qp(self, horizon: int, u_max: float, weights: tuple, rows: np.ndarray) -> _Compiled:
+        """The MPC's condensed QP in daqp's form, compiled: :meth:`rollout_graph` and the cost on it.
+
+        ``(z0, a_bar, t0, p, c, u_last) -> (H, f, A', bu, bl, start)`` with ``c`` = the
+        reference's position, velocity and acceleration now, ``weights`` = ``(k_c, w_v, w_slack,
+        w_slack_linear, w_rate, Hu)`` (:class:`MPCController`) and ``rows`` the constrained
+        periods; the constraints as :func:`solve_soft_band_qp` builds them (``A'``: the
+        constraint matrix transposed, i.e. row-major).
+        """
+        kc, wv, w_slack, w_lin, w_rate, Hu = weights
+        key = (int(horizon), float(u_max), kc, wv, w_slack, w_lin, w_rate, Hu.tobytes(), rows.tobytes())
+        if key not in self._qps:
+            import casadi as ca
+
+            n = int(horizon)
+            roll = self.rollout_graph(n, u_max)
+            z0, ab, t0 = ca.MX.sym("z0", self.nz), ca.MX.sym("a", n), ca.MX.sym("t0")
+            p, c, u_last = ca.MX.sym("p", self.model.n_p), ca.MX.sym("c", 3), ca.MX.sym("u_last")
+            ys, G, vs, Gv = roll(z0, ab, t0, p)
+            tk = ca.DM(self.dt * np.arange(1, n + 1))
+            ref = c[0] + c[1] * tk + 0.5 * c[2] * tk * tk
+            vref = c[1] + c[2] * tk
+            Gs = G / kc
+            e0 = (ys - ref - ca.mtimes(G, ab)) / kc
+            Gvs = Gv * wv
+            ev0 = (vs - vref - ca.mtimes(Gv, ab)) * wv
+            Hn = 2.0 * (ca.mtimes(Gs.T, Gs) + ca.mtimes(Gvs.T, Gvs)) + ca.DM(Hu)
+            H = ca.blockcat([[Hn, ca.DM.zeros(n, 1)], [ca.DM.zeros(1, n), ca.DM(2.0 * w_slack)]])
+            fn = 2.0 * (ca.mtimes(Gs.T, e0) + ca.mtimes(Gvs.T, ev0))
+            fn = ca.vertcat(fn[0] - 2.0 * w_rate * u_last, fn[1:], w_lin)
+            idx = [int(i) for i in rows]
+            m = len(idx)
+            Gr, e0r = Gs[idx, :], e0[idx]
+            A = ca.vertcat(ca.horzcat(Gr, -ca.DM.ones(m, 1)), ca.horzcat(Gr, ca.DM.ones(m, 1)))
+            bu = ca.vertcat(ca.DM.ones(n), 1e3, 1.0 - e0r, ca.DM.ones(m) * 1e30)
+            bl = ca.vertcat(-ca.DM.ones(n), 0.0, -ca.DM.ones(m) * 1e30, -1.0 - e0r)
+            start = ca.vertcat(ca.fmin(ca.fmax(ab, -1.0), 1.0), 0.0)
+            d = ca.densify
+            f = ca.Function("exo_mpc_qp", [z0, ab, t0, p, c, u_last], [d(H), d(fn), d(A.T), d(bu), d(bl), d(start)])
+            lib = _compile(f"mpc_qp_{self.tag}_{hashlib.sha256(repr(key).encode()).hexdigest()[:8]}", [f])
+            self._qps[key] = _Compiled(lib["exo_mpc_qp"])
+        return self._qps[key]
 
 
 class MPCController(BatchController):
@@ -427,6 +534,14 @@ class MPCController(BatchController):
         self._Hu = 2.0 * (self.options["w_input"] * np.eye(n) + self.options["w_rate"] * D.T @ D)
         self._rows = np.arange(self.constraint_from - 1, n) if self.constraint_from <= n else np.arange(n - 1, n)
         self._tk = self.dt * np.arange(1, n + 1)
+        o = self.options
+        #: the compiled EKF's and QP's constant inputs
+        self._qd, self._rd, self._g2 = np.diag(self._Q).copy(), np.diag(self._R).copy(), o["gate_sigma"] ** 2
+        self._meas_scale = tuple(float(v) for v in sz[[0, 2, 3]])
+        self._meas, self._allow = np.zeros(3), np.zeros(3)
+        self._weights = (self.k_c, self._w_vel, o["w_slack"], o["w_slack_linear"], o["w_rate"], self._Hu)
+        self._sense = np.zeros(n + 1 + 2 * self._rows.size, dtype=np.int32)
+        self._qp: dict[int, _Compiled] = {}
         self.solve_times_s: list[float] = []
         self.step_times_s: list[float] = []
         #: times the estimator diverged and was started again from the measurement (all envs)
@@ -453,33 +568,31 @@ class MPCController(BatchController):
         a1 = float(fn.accel(z1, 0.0, self._p_nom)[0][0])
         if a0 != a1:
             z[nx] = 0.1 * (a0 - si[6]) / (a0 - a1)
-        r.update(z=z, P=self._P0.copy(), a=np.zeros(self.horizon), u_last=0.0, k=0, gated=np.zeros(3, dtype=int))
+        r.update(
+            z=z,
+            P=np.asfortranarray(self._P0).copy(order="F"),
+            a=np.zeros(self.horizon),
+            u_last=0.0,
+            k=0,
+            gated=np.zeros(3, dtype=int),
+        )
 
     def _ekf(self, r: dict[str, Any], si: np.ndarray) -> None:
         fn = self._fn
-        zn, A, _ = fn.step(r["z"], self.u_max * r["u_last"], 0.0, self._p_nom)
-        z = zn.copy()
-        P = A @ r["P"] @ A.T + self._Q
-        meas = np.array([si[0], si[2], si[3]]) / fn.sz[[0, 2, 3]]
-        innov = meas - z[[0, 2, 3]]
-        use = np.ones(3, dtype=bool)
+        g = r["gated"]
+        allow = self._allow
         for j in range(3):
-            s = P[(0, 2, 3)[j], (0, 2, 3)[j]] + self._R[j, j]
-            if innov[j] ** 2 > self.options["gate_sigma"] ** 2 * s and r["gated"][j] < self.gate_reset_steps:
-                use[j] = False
-                r["gated"][j] += 1
-            else:
-                r["gated"][j] = 0
-        if use.any():
-            H = self._Hm[use]
-            S = H @ P @ H.T + self._R[np.ix_(use, use)]
-            K = np.linalg.solve(S, H @ P).T
-            z = z + K @ innov[use]
-            IKH = np.eye(fn.nz) - K @ H
-            P = IKH @ P @ IKH.T + K @ self._R[np.ix_(use, use)] @ K.T
-        nx = fn.nx
-        z[nx + 1] = min(max(z[nx + 1], 0.2), 1.0)  # h stays a plausible effectiveness
-        r["z"], r["P"] = z, P
+            allow[j] = 1.0 if g[j] < self.gate_reset_steps else 0.0
+        ms = self._meas_scale
+        meas = self._meas
+        meas[0], meas[1], meas[2] = si[0] / ms[0], si[2] / ms[1], si[3] / ms[2]
+        P = r["P"].reshape(-1, order="F")
+        z, Pv, used = fn.ekf(
+            r["z"], self.u_max * r["u_last"], self._p_nom, P, self._qd, self._rd, meas, allow, self._g2
+        )
+        for j in range(3):
+            g[j] = 0 if used[j] != 0.0 else g[j] + 1
+        r["z"], r["P"] = z.copy(), Pv.reshape((fn.nz, fn.nz), order="F").copy(order="F")
 
     def _solve(
         self, r: dict[str, Any], fn: _Functions, z0: np.ndarray, p: np.ndarray, t0: float, si: np.ndarray
@@ -488,26 +601,11 @@ class MPCController(BatchController):
         a_bar = np.empty(n)
         a_bar[:-1] = r["a"][1:]
         a_bar[-1] = r["a"][-1]
-        ys, G, vs, Gv = fn.rollout(n, self.u_max)(z0, a_bar, t0, p)
-        tk = self._tk
-        ref = si[4] + si[5] * tk + 0.5 * si[6] * tk * tk
-        vref = si[5] + si[6] * tk
-        kc = self.k_c
-        # e = ys + G (a - a_bar) - ref, in units of k_c; the velocity error in units of k_c * omega_v
-        Gs = G / kc
-        e0 = (ys - ref - G @ a_bar) / kc
-        wv = self._w_vel
-        Gvs = Gv * wv
-        ev0 = (vs - vref - Gv @ a_bar) * wv
-        o = self.options
-        H = np.zeros((n + 1, n + 1))
-        H[:n, :n] = 2.0 * (Gs.T @ Gs + Gvs.T @ Gvs) + self._Hu
-        H[n, n] = 2.0 * o["w_slack"]
-        f = np.zeros(n + 1)
-        f[:n] = 2.0 * (Gs.T @ e0 + Gvs.T @ ev0)
-        f[0] -= 2.0 * o["w_rate"] * r["u_last"]
-        f[n] = o["w_slack_linear"]
-        sol = solve_soft_band_qp(H, f, Gs[self._rows], e0[self._rows], 1.0, a_bar, self.solve_times_s)
+        qp = self._qp.get(id(fn))
+        if qp is None:
+            qp = self._qp[id(fn)] = fn.qp(n, self.u_max, self._weights, self._rows)
+        H, f, At, bu, bl, start = qp(z0, a_bar, t0, p, si[4:7], r["u_last"])
+        sol = _daqp(H.T, f, At.T, bu, bl, self._sense, start, self.solve_times_s)
         a = np.clip(np.asarray(sol[:n]), -1.0, 1.0)
         r["a"] = a
         return float(a[0])

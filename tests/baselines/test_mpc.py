@@ -114,3 +114,54 @@ def test_the_compiled_rollout_is_the_reference_graph() -> None:
         for g, w in zip(got, want, strict=True):
             assert np.all(np.isfinite(g)) and np.any(g != 0.0)
             np.testing.assert_allclose(g, w, rtol=1e-12, atol=1e-12 * np.max(np.abs(w)))
+
+
+def _numpy_ekf(c: MPCController, r: dict, si: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The EKF period written in numpy (the formulation the compiled one follows); returns (z, P, gated)."""
+    fn = c._fn
+    zn, A, _ = fn.step(r["z"], c.u_max * r["u_last"], 0.0, c._p_nom)
+    z, gated = zn.copy(), r["gated"].copy()
+    P = A @ r["P"] @ A.T + c._Q
+    innov = np.array([si[0], si[2], si[3]]) / fn.sz[[0, 2, 3]] - z[[0, 2, 3]]
+    use = np.ones(3, dtype=bool)
+    for j in range(3):
+        s = P[(0, 2, 3)[j], (0, 2, 3)[j]] + c._R[j, j]
+        if innov[j] ** 2 > c.options["gate_sigma"] ** 2 * s and gated[j] < c.gate_reset_steps:
+            use[j] = False
+            gated[j] += 1
+        else:
+            gated[j] = 0
+    if use.any():
+        H = c._Hm[use]
+        S = H @ P @ H.T + c._R[np.ix_(use, use)]
+        K = np.linalg.solve(S, H @ P).T
+        z = z + K @ innov[use]
+        IKH = np.eye(fn.nz) - K @ H
+        P = IKH @ P @ IKH.T + K @ c._R[np.ix_(use, use)] @ K.T
+    z[fn.nx + 1] = min(max(z[fn.nx + 1], 0.2), 1.0)
+    return z, P, gated
+
+
+@pytest.mark.parametrize("gate_channel", [None, 0, 2])
+def test_the_compiled_ekf_is_the_numpy_formulation(gate_channel) -> None:
+    """The compiled EKF period (prediction, 6-sigma gate, Joseph update) agrees with numpy's to 1e-10."""
+    env = ExoKneeEHAEnv("realistic-v1")
+    c = MPCController(env)
+    obs, _ = env.reset(seed=1000)
+    c.reset(1)
+    for _ in range(60):
+        obs = env.step(c.predict(obs)[0])[0]
+    r = c._rows_state[0]
+    si = obs.astype(np.float64) * c._scale + c._shift
+    if gate_channel is not None:  # a sensor jump far beyond the gate on one channel
+        si[(0, 2, 3)[gate_channel]] += (
+            1e3 * np.sqrt(c._R[gate_channel, gate_channel]) * c._fn.sz[(0, 2, 3)[gate_channel]]
+        )
+    before = {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in r.items()}
+    z, P, gated = _numpy_ekf(c, before, si)
+    c._ekf(r, si)
+    assert np.array_equal(r["gated"], gated)
+    if gate_channel is not None:
+        assert gated[gate_channel] == before["gated"][gate_channel] + 1
+    np.testing.assert_allclose(r["z"], z, rtol=1e-10, atol=1e-10 * np.max(np.abs(z)))
+    np.testing.assert_allclose(r["P"], P, rtol=1e-8, atol=1e-10 * np.max(np.abs(P)))
