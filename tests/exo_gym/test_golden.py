@@ -107,6 +107,21 @@ def test_paper_and_random_trajectories_are_bit_identical_to_the_golden_record_an
     _within_tolerance(runs, "digests_db9af2b.json", "samples_db9af2b.npz")
 
 
+def test_exact_load_sines_reproduce_a_first_kernel_run_bit_for_bit(monkeypatch):
+    """``exact_load_sines=True``: one run of the first version's record (paper, blf-ftc, 10,000 steps) bit for bit."""
+    rec = _recorder()
+    monkeypatch.setattr(rec, "ENV_KWARGS", {"exact_load_sines": True})
+    name = "single/paper/seed0/blf-ftc"
+    runs = [(name, rec._single_run("paper", 0, "blf-ftc"))]
+    expected = json.loads((GOLDEN / "digests_db9af2b.json").read_text())
+    digests, _ = rec.summarise(runs[0][1])
+    assert digests == expected[name]
+    # and the default kernel does not: the check can fail
+    monkeypatch.setattr(rec, "ENV_KWARGS", {})
+    assert rec.summarise(rec._single_run("paper", 0, "blf-ftc"))[0] != expected[name]
+
+
+@pytest.mark.slow
 def test_exact_load_sines_reproduce_the_first_kernel_bit_for_bit(monkeypatch):
     """``exact_load_sines=True``: the first version's record (db9af2b), every array bit for bit."""
     rec = _recorder()
