@@ -13,8 +13,8 @@ directory, so that numba's cache there is empty, and times in a child process ea
 
 Usage: ``python benchmarks/cold_start.py [--against PATH] [--tier ENV_ID]``; with
 ``--against`` the other checkout is measured the same way right after this one (the
-machine's speed drifts; neighbours in time share it). Targets (issue "The kernel at the
-hardware's limit"): single env <= 15 s, vector env <= 20 s. Pin to one core for a stable
+machine's speed drifts; neighbours in time share it). Targets: single env
+<= 15 s, vector env <= 20 s. Pin to one core for a stable
 figure (``taskset -c 0``); compilation is single-threaded either way.
 """
 

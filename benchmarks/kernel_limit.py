@@ -81,24 +81,26 @@ def op_ns(seconds: float) -> dict[str, float]:
     return res
 
 
-def count_per_step(e: Engine) -> tuple[dict[str, float], float]:
-    """(mean transcendentals per env-step by part, mean load rotations per env-step) over the batch's episodes."""
+def transcendentals_per_step(e: Engine, ops: dict[str, float]) -> tuple[list[tuple[str, float, float]], float]:
+    """([(part, mean count per env-step, estimated ns)], mean load rotations per env-step) over the batch's episodes."""
     sig = e.b.sig
     stages = 2 * int(e.config.n_substeps) + 1
 
-    def active(name: str) -> np.ndarray:
+    def active(name: str) -> float:
         rows = sig[name]
-        return sum((rows[:, 1 + 3 * q] != 0.0).astype(float) for q in range(N_SINES))
+        return float(np.mean(sum((rows[:, 1 + 3 * q] != 0.0).astype(float) for q in range(N_SINES))))
 
     terms = sum(active(n) for n in DISTURBANCE_NAMES)
-    ref = active("reference")
-    rotations = float(terms.mean()) * (stages - 1)
-    counts = {
-        LOADS: float(terms.mean()) * 4.0 / PHASOR_RESEED_PERIODS,
-        "reference sin + cos": float(2 * ref.mean()),
-        "geometry cos, sin, acos; sqrt; reward log": 5.0,
-    }
-    return counts, rotations
+    sincos = (ops["sin"] + ops["cos"]) / 2
+    loads = terms * 4.0 / PHASOR_RESEED_PERIODS  # sin, cos of the phase and of the step, per reseed
+    ref = 2.0 * active("reference")
+    geometry = ops["cos"] + ops["sin"] + ops["acos"] + ops["sqrt"] + ops["log"]
+    parts = [
+        (LOADS, loads, loads * sincos),
+        ("reference sin + cos", ref, ref * sincos),
+        ("geometry cos, sin, acos; sqrt; reward log", 5.0, geometry),
+    ]
+    return parts, terms * (stages - 1)
 
 
 def engine_ns(config: EnvConfig, n: int, seconds: float) -> tuple[float, Engine]:
@@ -144,18 +146,15 @@ def main() -> None:
     quiet = EnvConfig(random_config=RandomScenarioConfig(disturbance_scale=(0.0, 0.0), leakage_scale=(0.0, 0.0)))
     quiet_ns, _ = engine_ns(quiet, a.n, a.seconds)
     pend = pendulum_rate(a.seconds)
-    counts, rotations = count_per_step(e)
+    parts, rotations = transcendentals_per_step(e, ops)
     print(f"one thread, N = {a.n}; Pendulum-v1 {pend:,.0f} steps/s ({1e9 / pend:,.0f} ns a step)")
     print("ns per call (compiled loop, independent arguments): " + ", ".join(f"{k} {v:.1f}" for k, v in ops.items()))
     print(f"{'per env-step':58s}{'count':>8s}{'ns (estimate)':>15s}")
-    total_est = 0.0
-    for name, c in counts.items():
-        ns = c * (ops["sin"] if "sin" in name and "geometry" not in name else (ops["sin"] + ops["cos"]) / 2)
-        if "geometry" in name:
-            ns = ops["cos"] + ops["sin"] + ops["acos"] + ops["sqrt"] + ops["log"]
-        total_est += ns
+    for name, c, ns in parts:
         print(f"  {name:56s}{c:8.1f}{ns:15.0f}")
-    print(f"  {'all transcendentals':56s}{sum(counts.values()):8.1f}{total_est:15.0f}")
+    total_est = sum(ns for _, _, ns in parts)
+    other_est = total_est - parts[0][2]
+    print(f"  {'all transcendentals':56s}{sum(c for _, c, _ in parts):8.1f}{total_est:15.0f}")
     per_env = sum(e.b[j].dtype.itemsize * (e.b[j].size // e.n) for j in range(len(e.b)) if e.b[j].size >= e.n)
     print(f"  {'loads: rotations (4 multiplies, 2 adds each)':56s}{rotations:8.1f}{'':>15s}")
     print(f"measured: random scenario {full_ns:.0f} ns per env-step ({1e9 / full_ns / pend:.1f}x Pendulum-v1)")
@@ -163,9 +162,9 @@ def main() -> None:
         f"measured: the same with every load amplitude zero {quiet_ns:.0f} ns: the loads' sinusoids"
         f" cost {full_ns - quiet_ns:.0f} ns, {(full_ns - quiet_ns) / full_ns:.0%} of the step"
     )
-    rest = quiet_ns - (total_est - counts[LOADS] * ops["sin"])
+    rest = quiet_ns - other_est
     print(
-        f"the remaining transcendentals are about {total_est - counts[LOADS] * ops['sin']:.0f} ns;"
+        f"the remaining transcendentals are about {other_est:.0f} ns;"
         f" the rest, {rest:.0f} ns, is the scalar arithmetic (RK4, valve law, task), the records'"
         " loads and stores and the loop"
     )
