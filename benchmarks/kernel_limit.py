@@ -4,22 +4,31 @@ The kernel of the ``random`` scenario (the default ``ExoKneeEHA-v0``) evaluates,
 period and env, every load signal's sinusoids at each distinct RK4 stage time
 (2 n_substeps + 1), advanced from one to the next by rotation (a complex multiply, and
 ``sin``/``cos`` afresh every ``PHASOR_RESEED_PERIODS`` periods), and the reference's
-sinusoids with their derivatives (a sine and a cosine each), plus a few more
-transcendentals (the rod geometry's cosine and sine, an arccosine, the reward's
-logarithm). This script
+sinusoids with their derivatives at the period's end, advanced from period to period the
+same way, plus a few more transcendentals (the rod geometry's cosine and sine, an
+arccosine, the reward's logarithm). This script
 
 1. counts those operations per env-step from the drawn signal bank (zero-amplitude terms
    are skipped by the kernel and not counted);
 2. times one ``math.sin``, ``math.cos``, ``math.log``, ``math.acos`` and ``math.sqrt`` in a
    compiled loop over independent arguments (throughput, the best case for the kernel);
-3. times the bare engine (N envs, serial, one thread) on the ``random`` scenario and on the
+3. times the bare engine (N envs, serial, one thread, with autoresets), alternating round by
+   round, on the ``random`` scenario and on the
    same scenario with every load signal's amplitude drawn as zero (the ablation: the same
    arithmetic without the loads' sinusoids), so the loads' share is *measured*, not only
-   estimated;
-4. prints ns per env-step against those counts and the size of the per-env records.
+   estimated, and with ``exact_sines=True`` (every sinusoid by ``sin`` and ``cos``, the first
+   kernel's arithmetic), so the rotation's gain is measured too;
+4. prints ns per env-step against those counts and the size of the per-env records;
+5. on a tier (``--tier``, default ``realistic``: the realistic chain, what the throughput
+   script's realistic rows step), times the whole engine step, the step with
+   ``exact_sines=True``, and two of its parts called alone in a compiled loop over the same
+   batch: the chain's integrator (``plant.integrate_period_chain``, with the substeps it
+   takes) and the sensor model (``sensing.measure``); the rest of the step (commands,
+   delay buffer, faults, reference, reward, info) is the difference.
 
-Usage: ``python benchmarks/kernel_limit.py [--n 1024] [--seconds 2]`` (pin to one core:
-``taskset -c 0``). Pendulum-v1's rate in the same process is printed as the yardstick.
+Usage: ``python benchmarks/kernel_limit.py [--n 1024] [--seconds 2] [--tier realistic|none]``
+(pin to one core: ``taskset -c 0``). Pendulum-v1's rate in the same process is printed as
+the yardstick.
 """
 
 from __future__ import annotations
@@ -36,13 +45,16 @@ import numba as nb  # noqa: E402
 import numpy as np  # noqa: E402
 
 import exo_gym  # noqa: E402, F401
-from exo_gym.config import EnvConfig  # noqa: E402
+from exo_gym.config import EnvConfig, make_config  # noqa: E402
 from exo_gym.disturbances import DISTURBANCE_NAMES  # noqa: E402
 from exo_gym.engine import Engine  # noqa: E402
+from exo_gym.plant import integrate_period_chain, land_gain, orifice_substeps  # noqa: E402
 from exo_gym.scenarios import RandomScenarioConfig  # noqa: E402
+from exo_gym.sensing import measure  # noqa: E402
 from exo_gym.signals import N_SINES, PHASOR_RESEED_PERIODS  # noqa: E402
 
 LOADS = "loads' sin, cos afresh (4 a term per reseed)"
+REFERENCE = "reference's sin, cos afresh (4 a term per reseed)"
 
 
 @nb.njit
@@ -93,30 +105,117 @@ def transcendentals_per_step(e: Engine, ops: dict[str, float]) -> tuple[list[tup
     terms = sum(active(n) for n in DISTURBANCE_NAMES)
     sincos = (ops["sin"] + ops["cos"]) / 2
     loads = terms * 4.0 / PHASOR_RESEED_PERIODS  # sin, cos of the phase and of the step, per reseed
-    ref = 2.0 * active("reference")
+    ref = active("reference") * 4.0 / PHASOR_RESEED_PERIODS
     geometry = ops["cos"] + ops["sin"] + ops["acos"] + ops["sqrt"] + ops["log"]
     parts = [
         (LOADS, loads, loads * sincos),
-        ("reference sin + cos", ref, ref * sincos),
+        (REFERENCE, ref, ref * sincos),
         ("geometry cos, sin, acos; sqrt; reward log", 5.0, geometry),
     ]
-    return parts, terms * (stages - 1)
+    return parts, terms * (stages - 1) + active("reference")
 
 
-def engine_ns(config: EnvConfig, n: int, seconds: float) -> tuple[float, Engine]:
-    e = Engine(n, config)
-    e.reset(list(range(n)), np.random.default_rng(0))
+def engines_ns(configs: list[EnvConfig], n: int, seconds: float, rounds: int = 5) -> tuple[list[float], list[Engine]]:
+    """ns per env-step of a bare engine per config, measured in alternation (the best of ``rounds`` rounds each).
+
+    Each engine steps N envs with uniform random actions in [-0.3, 0.3] and Gymnasium's
+    autoreset (``Engine.step_next_step``: an episode that ended starts the next, as in the
+    vector env), so the batch stays in running episodes. Alternating the configurations
+    round by round shares this VM's drift between them.
+    """
+    engines = []
+    for config in configs:
+        e = Engine(n, config, max_episode_steps=20000)
+        e.reset(list(range(n)), np.random.default_rng(0))
+        engines.append(e)
     acts = np.random.default_rng(0).uniform(-0.3, 0.3, (64, n))
-    for i in range(10):
-        e.step(acts[i])
-    best = math.inf
-    for _ in range(5):
-        t, k = time.perf_counter(), 0
-        while time.perf_counter() - t < seconds / 5:
-            e.step(acts[k & 63])
-            k += 1
-        best = min(best, (time.perf_counter() - t) / (k * n) * 1e9)
-    return best, e
+    for e in engines:
+        for i in range(10):
+            e.step_next_step(acts[i])
+    best = [math.inf] * len(engines)
+    for _ in range(rounds):
+        for j, e in enumerate(engines):
+            t, k = time.perf_counter(), 0
+            while time.perf_counter() - t < seconds / rounds:
+                e.step_next_step(acts[k & 63])
+                k += 1
+            best[j] = min(best[j], (time.perf_counter() - t) / (k * n) * 1e9)
+    return best, engines
+
+
+@nb.njit
+def _chain_parts(b, c, reps):  # pragma: no cover - compiled
+    """(ns of integrate_period_chain, ns of measure, mean substeps) per env-step, from the batch's states.
+
+    Each call starts from the env's saved state, with the valve's current opening as its command
+    and the load rotation continuing from the record (no reseed), as in a running episode.
+    """
+    n = b.k.shape[0]
+    dt = c.dt_s
+    saved = np.empty((n, 6))
+    for i in range(n):
+        st = b.state[i]
+        saved[i, 0], saved[i, 1], saved[i, 2] = st.y_m, st.v_m_s, st.p1_pa
+        saved[i, 3], saved[i, 4], saved[i, 5] = st.p2_pa, st.valve, st.valve_rate
+    subs = 0.0
+    t_int = 0.0
+    t_meas = 0.0
+    for _ in range(reps):
+        with nb.objmode(t0="f8"):
+            t0 = time.perf_counter()
+        for i in range(n):
+            st = b.state[i]
+            st.y_m, st.v_m_s, st.p1_pa, st.p2_pa = saved[i, 0], saved[i, 1], saved[i, 2], saved[i, 3]
+            st.valve, st.valve_rate = saved[i, 4], saved[i, 5]
+            k = int(b.k[i]) | 1  # never a reseed period
+            st.phasor_k = k
+            st.phasor_step = 0.25 * dt  # the default 2 substeps' grid
+            integrate_period_chain(
+                st, k, k * dt, dt, int(c.n_substeps), saved[i, 4], False, 0.0, b.plant[i], b.act[i],
+                b.limb[i], b.sig[i], c, 0.3, 0.6, 0.9, False,
+            )  # fmt: skip
+        with nb.objmode(t1="f8"):
+            t1 = time.perf_counter()
+        for i in range(n):
+            k = int(b.k[i]) | 1
+            measure(b.state[i], b.sen[i], b.faults[i], k * dt, k, b.keys[i], dt, False, b.meas[i], c)
+        with nb.objmode(t2="f8"):
+            t2 = time.perf_counter()
+        t_int += t1 - t0
+        t_meas += t2 - t1
+    for i in range(n):
+        pl = b.plant[i]
+        if pl.supply_pressure_pa > 0.0:
+            x = abs(saved[i, 4])
+            subs += orifice_substeps(int(c.n_substeps), dt, land_gain(pl), x, saved[i, 0], saved[i, 2], saved[i, 3], pl)
+        else:
+            subs += c.n_substeps
+    for i in range(n):  # put the states back
+        st = b.state[i]
+        st.y_m, st.v_m_s, st.p1_pa, st.p2_pa = saved[i, 0], saved[i, 1], saved[i, 2], saved[i, 3]
+        st.valve, st.valve_rate = saved[i, 4], saved[i, 5]
+    return t_int / (reps * n) * 1e9, t_meas / (reps * n) * 1e9, subs / n
+
+
+def chain_breakdown(tier: str, n: int, seconds: float, pend: float) -> None:
+    """Print the tier's step, its exact_sines twin and the chain's parts, per env-step on one thread."""
+    (whole, exact), (e, _) = engines_ns([make_config(tier), make_config(tier, exact_sines=True)], n, 2 * seconds)
+    c = e.cfg[0]
+    _chain_parts(e.b, c, 1)  # compile
+    reps = max(1, int(seconds / max(whole * n * 1e-9, 1e-6)))
+    best = (math.inf, math.inf, 0.0)
+    for _ in range(3):
+        got = _chain_parts(e.b, c, reps)
+        best = (min(best[0], got[0]), min(best[1], got[1]), got[2])
+    integ, meas, subs = best
+    print(f"tier {tier}: one thread, N = {n}")
+    print(f"measured: the whole step {whole:.0f} ns per env-step ({1e9 / whole / pend:.1f}x Pendulum-v1)")
+    print(f"measured: with exact_sines=True {exact:.0f} ns (the chain's load rotation saves {exact - whole:.0f} ns)")
+    print(
+        f"  the chain's integrator alone {integ:.0f} ns ({subs:.1f} RK4 substeps a period, {integ / subs:.0f} ns each)"
+    )
+    print(f"  the sensor model alone {meas:.0f} ns")
+    print(f"  the rest (commands, delay, faults, reference, reward, info, loop) {whole - integ - meas:.0f} ns")
 
 
 def pendulum_rate(seconds: float) -> float:
@@ -136,15 +235,17 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--n", type=int, default=1024, help="envs in the batch (default 1024)")
     p.add_argument("--seconds", type=float, default=2.0, help="timing per figure (default 2)")
+    p.add_argument("--tier", default="realistic", help="tier of the chain's breakdown, or 'none' (default realistic)")
     a = p.parse_args()
     if a.n < 1:
         p.error(f"--n must be >= 1, got {a.n}")
     if not a.seconds > 0:
         p.error(f"--seconds must be > 0, got {a.seconds}")
     ops = op_ns(a.seconds)
-    full_ns, e = engine_ns(EnvConfig(), a.n, a.seconds)
     quiet = EnvConfig(random_config=RandomScenarioConfig(disturbance_scale=(0.0, 0.0), leakage_scale=(0.0, 0.0)))
-    quiet_ns, _ = engine_ns(quiet, a.n, a.seconds)
+    (full_ns, quiet_ns, exact_ns), (e, _, _) = engines_ns(
+        [EnvConfig(), quiet, EnvConfig(exact_sines=True)], a.n, 3 * a.seconds
+    )
     pend = pendulum_rate(a.seconds)
     parts, rotations = transcendentals_per_step(e, ops)
     print(f"one thread, N = {a.n}; Pendulum-v1 {pend:,.0f} steps/s ({1e9 / pend:,.0f} ns a step)")
@@ -156,11 +257,15 @@ def main() -> None:
     other_est = total_est - parts[0][2]
     print(f"  {'all transcendentals':56s}{sum(c for _, c, _ in parts):8.1f}{total_est:15.0f}")
     per_env = sum(e.b[j].dtype.itemsize * (e.b[j].size // e.n) for j in range(len(e.b)) if e.b[j].size >= e.n)
-    print(f"  {'loads: rotations (4 multiplies, 2 adds each)':56s}{rotations:8.1f}{'':>15s}")
+    print(f"  {'rotations, loads and reference (4 multiplies, 2 adds each)':56s}{rotations:8.1f}{'':>15s}")
     print(f"measured: random scenario {full_ns:.0f} ns per env-step ({1e9 / full_ns / pend:.1f}x Pendulum-v1)")
     print(
         f"measured: the same with every load amplitude zero {quiet_ns:.0f} ns: the loads' sinusoids"
         f" cost {full_ns - quiet_ns:.0f} ns, {(full_ns - quiet_ns) / full_ns:.0%} of the step"
+    )
+    print(
+        f"measured: every sinusoid by sin and cos (exact_sines=True) {exact_ns:.0f} ns: the rotations"
+        f" save {exact_ns - full_ns:.0f} ns ({exact_ns / full_ns:.2f}x)"
     )
     rest = quiet_ns - other_est
     print(
@@ -172,6 +277,8 @@ def main() -> None:
         f"memory: {per_env} bytes of per-env records ({per_env * e.n / 2**20:.1f} MiB at N = {e.n});"
         " a step reads or writes part of them"
     )
+    if a.tier != "none":
+        chain_breakdown(a.tier, a.n, a.seconds, pend)
 
 
 if __name__ == "__main__":

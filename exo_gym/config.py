@@ -8,6 +8,7 @@ are accepted), so the three front ends only pass keyword arguments through.
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 from typing import Any
 
@@ -42,7 +43,7 @@ CFG_DTYPE = struct_dtype(
         "delta_max": float,
         "random_draw": float,
         "tier_draw": float,
-        "exact_load_sines": float,
+        "exact_sines": float,
         "obs_scale": (float, (_N,)),
         "obs_shift": (float, (_N,)),
         "obs_low": (float, (_N,)),
@@ -85,10 +86,13 @@ class EnvConfig:
     """Observation scale of pressures [Pa]."""
     accel_scale_m_s2: float = 5.0
     """Observation scale of the reference acceleration [m/s^2]."""
-    exact_load_sines: bool = False
-    """The ideal plant's load sinusoids by ``sin`` at every RK4 stage time, as the first kernel
-    did, instead of by rotation (2.2x slower): trajectories bit for bit those of releases before
-    December 20, 2026 (the default differs from them by at most 1e-10 m; docs/performance.md)."""
+    exact_sines: bool = False
+    """Every sinusoid by ``sin`` and ``cos`` as the first kernel computed them (the ideal plant's
+    loads at every RK4 stage time, the reference at every period) instead of by rotation (the
+    ideal step about 2.5x slower): trajectories bit for bit those of releases before December
+    20, 2026 (the default differs from them by at most about 1e-10 m; docs/performance.md).
+    ``exact_load_sines``, its name in the release of December 20, is accepted with a
+    ``DeprecationWarning``."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.scenario, str) or self.scenario not in SCENARIOS:
@@ -121,9 +125,9 @@ class EnvConfig:
             "pressure_scale_pa": as_number("pressure_scale_pa", self.pressure_scale_pa, positive=True),
             "accel_scale_m_s2": as_number("accel_scale_m_s2", self.accel_scale_m_s2, positive=True),
         }
-        if not isinstance(self.exact_load_sines, (bool, np.bool_)):
-            raise TypeError(f"exact_load_sines must be True or False, got {self.exact_load_sines!r}")
-        values["exact_load_sines"] = bool(self.exact_load_sines)
+        if not isinstance(self.exact_sines, (bool, np.bool_)):
+            raise TypeError(f"exact_sines must be True or False, got {self.exact_sines!r}")
+        values["exact_sines"] = bool(self.exact_sines)
         w = self.reward_weights
         if isinstance(w, (str, bytes)) or not hasattr(w, "__len__") or len(w) != 4:
             raise ValueError(
@@ -194,7 +198,7 @@ class EnvConfig:
             "delta_max": self.delta_max,
             "random_draw": float(self.random_draw),
             "tier_draw": float(self.tier_name is not None),
-            "exact_load_sines": float(self.exact_load_sines),
+            "exact_sines": float(self.exact_sines),
             "obs_scale": scale,
             "obs_shift": shift,
             "obs_low": bound[0],
@@ -217,6 +221,15 @@ _FIELDS = tuple(EnvConfig.__dataclass_fields__)
 
 def make_config(scenario: str = "random", **kwargs: Any) -> EnvConfig:
     """An :class:`EnvConfig` from the front ends' keyword arguments, naming any unknown one."""
+    if "exact_load_sines" in kwargs:
+        if "exact_sines" in kwargs:
+            raise TypeError("pass exact_sines only (exact_load_sines is its deprecated name)")
+        warnings.warn(
+            "exact_load_sines is deprecated: use exact_sines (it also restores the reference's sin)",
+            DeprecationWarning,
+            stacklevel=3,
+        )
+        kwargs["exact_sines"] = kwargs.pop("exact_load_sines")
     unknown = set(kwargs) - set(_FIELDS)
     if unknown:
         raise TypeError(f"unknown argument(s) {sorted(unknown)}; valid are {sorted(_FIELDS)}")

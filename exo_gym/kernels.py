@@ -68,6 +68,10 @@ STATE_DTYPE = struct_dtype(
         # the ideal integrator's load sinusoids advanced by rotation (plant.integrate_period)
         "load_phasor": (float, (len(DISTURBANCE_NAMES), N_SINES, 4)),
         "phasor_k": float,
+        "phasor_step": float,  # the chain's grid spacing of load_phasor [s] (plant.integrate_period_chain)
+        # the reference's sinusoids at period ref_phasor_k, advanced by rotation (task.reference_now)
+        "ref_phasor": (float, (N_SINES, 4)),
+        "ref_phasor_k": float,
     }
 )
 
@@ -151,7 +155,7 @@ def _observe_row(i, b, c, u_cmd, u, h, d, hit, first, full):  # pragma: no cover
     st = b.state[i]
     inf = b.info[i]
     t = b.k[i] * c.dt_s
-    y_ref, dy_ref, ddy_ref, z = assess(st, t, b.sig[i], c, inf)
+    y_ref, dy_ref, ddy_ref, z = assess(st, b.k[i], t, b.sig[i], c, inf)
     inf.u_cmd = u_cmd
     inf.u = u
     inf.fault_h = h
@@ -264,13 +268,14 @@ def _step_row(i, b, c, action, full):  # pragma: no cover - compiled
         stuck = valve_stuck(f, t0)
         extra = leak_growth(f, t0)
         hit = integrate_period_chain(
-            st, t0, dt, nsub, u, stuck, extra, b.plant[i], b.act[i], b.limb[i], b.sig[i], c, r0, r1, r2
-        )
+            st, k, t0, dt, nsub, u, stuck, extra, b.plant[i], b.act[i], b.limb[i], b.sig[i], c, r0, r1, r2,
+            c.exact_sines != 0.0,
+        )  # fmt: skip
         b.info[i].fault_valve_stuck = 1.0 if stuck else 0.0
         b.info[i].fault_leak_growth = extra
     else:
         u = h * u_cmd + d
-        hit = integrate_period(st, k, t0, dt, nsub, u, b.plant[i], b.sig[i], r0, r1, r2, c.exact_load_sines != 0.0)
+        hit = integrate_period(st, k, t0, dt, nsub, u, b.plant[i], b.sig[i], r0, r1, r2, c.exact_sines != 0.0)
     b.k[i] += 1
     z = _observe_row(i, b, c, u_cmd, u, h, d, hit, False, full)
     b.reward[i] = reward_of(z, a, c)

@@ -73,7 +73,14 @@ import numpy as np
 from exo_gym.disturbances import SIGNAL_BANK_DTYPE
 from exo_gym.geometry import angle_of_rod, rod_kinematics
 from exo_gym.params import PlantParams
-from exo_gym.signals import PHASOR_RESEED_PERIODS, phasor_advance, phasor_seed, phasor_value, signal_value
+from exo_gym.signals import (
+    PHASOR_RESEED_PERIODS,
+    phasor_advance,
+    phasor_restep,
+    phasor_seed,
+    phasor_value,
+    signal_value,
+)
 
 __all__ = [
     "ATMOSPHERIC_PA", "GRAVITY_M_S2", "capacitance", "derivatives_v1", "has_limb", "integrate_period", "limb_load",
@@ -112,6 +119,16 @@ def _seed_loads(sig, ph, t, step):  # pragma: no cover - compiled
     phasor_seed(sig.q_li_m3_s, t, step, ph[2])
     phasor_seed(sig.q_le1_m3_s, t, step, ph[3])
     phasor_seed(sig.q_le2_m3_s, t, step, ph[4])
+
+
+@nb.njit(cache=True, inline="always")
+def _restep_loads(sig, ph, step):  # pragma: no cover - compiled
+    """Keep the load signals' sinusoids where they are; change their grid to spacing ``step`` [s]."""
+    phasor_restep(sig.fe_n, step, ph[0])
+    phasor_restep(sig.fh_n, step, ph[1])
+    phasor_restep(sig.q_li_m3_s, step, ph[2])
+    phasor_restep(sig.q_le1_m3_s, step, ph[3])
+    phasor_restep(sig.q_le2_m3_s, step, ph[4])
 
 
 @nb.njit(cache=True, inline="always")
@@ -457,7 +474,7 @@ def integrate_period(st, k, t0, dt, nsub, u, plant, sig, r0, r1, r2, exact):  # 
     :func:`exo_gym.signals.phasor_seed`): computed with ``sin`` at the first period, every
     :data:`~exo_gym.signals.PHASOR_RESEED_PERIODS` periods and whenever the record was not
     advanced to period k by the previous call (``st.phasor_k``). With ``exact`` (the
-    config's ``exact_load_sines``) they are ``sin`` at each stage time instead, the first
+    config's ``exact_sines``) they are ``sin`` at each stage time instead, the first
     kernel's arithmetic bit for bit. The four RK4 stages are one loop (one copy of the
     derivatives for numba to inline and compile).
     """
@@ -531,14 +548,14 @@ def _project(y, v, p1, p2, ymin, ymax, pch, prl, hit):  # pragma: no cover - com
 
 @nb.njit(cache=True, inline="always")
 def _stage(
-    t, s, y, v, p1, p2, st, u, stuck, cli, plant, act, limb, sig, cfg, r0, r1, r2, v1, k, wearer, tau_w
+    s, y, v, p1, p2, st, u, stuck, cli, plant, act, limb, cfg, f_ext, q_li, q_le1, q_le2, v1, k, wearer, tau_w
 ):  # pragma: no cover
-    """Derivatives of the full model (valve dynamics, dead band, limb; v1 effects if ``v1``) at stage time t.
+    """Derivatives of the full model (valve dynamics, dead band, limb; v1 effects if ``v1``) at a stage.
 
-    ``s`` is the time into the period, ``k`` the land gain, ``tau_w`` the wearer's torque (used if
-    ``wearer``; else the v0 limb load runs).
+    ``s`` is the stage's time into the period, ``f_ext, q_li, q_le1, q_le2`` the loads at its
+    time, ``k`` the land gain, ``tau_w`` the wearer's torque (used if ``wearer``; else the v0
+    limb load runs).
     """
-    f_ext, q_li, q_le1, q_le2 = loads_at(sig, t, r0, r1, r2)
     if stuck:
         opening = st.valve
     elif act.valve_natural_frequency_rad_s > 0.0:
@@ -564,12 +581,15 @@ def _stage(
 
 @nb.njit(cache=True, error_model="numpy")
 def integrate_period_chain(
-    st, t0, dt, nsub, u, stuck, extra_cli, plant, act, limb, sig, cfg, r0, r1, r2
+    st, k_period, t0, dt, nsub, u, stuck, extra_cli, plant, act, limb, sig, cfg, r0, r1, r2, exact
 ):  # pragma: no cover
     """:func:`integrate_period` with the realistic valve, limb and leakage growth; return hit_stop.
 
     With orifice flow the period takes as many RK4 substeps as the orifice law's stiffness
-    needs (:func:`orifice_substeps`), at least ``nsub``.
+    needs (:func:`orifice_substeps`), at least ``nsub``. The loads' sinusoids are advanced
+    by rotation as in :func:`integrate_period`, on this period's grid of half substeps (a
+    period whose substep count differs from the previous one's re-grids them: a sine and a
+    cosine per term, ``st.phasor_step``); with ``exact``, ``sin`` at each stage time.
     """
     y, v, p1, p2 = st.y_m, st.v_m_s, st.p1_pa, st.p2_pa
     cli = plant.internal_leak_coeff_m3_per_s_pa + extra_cli
@@ -584,19 +604,36 @@ def integrate_period_chain(
     tau_w = 0.0
     if wearer:
         tau_w, st.reflex = wearer_torque(y, v, t0, dt, limb, cfg, st.reflex)
+    ph = st.load_phasor
+    fa = la = lb = lc = 0.0
+    if not exact:
+        if k_period % PHASOR_RESEED_PERIODS == 0 or st.phasor_k != k_period:
+            _seed_loads(sig, ph, t0, 0.5 * hs)
+            st.phasor_step = 0.5 * hs
+        elif st.phasor_step != 0.5 * hs:
+            _restep_loads(sig, ph, 0.5 * hs)
+            st.phasor_step = 0.5 * hs
+        fa, la, lb, lc = _loads_now(sig, ph, r0, r1, r2)
     for j in range(nsub):
         s = j * hs
         t = t0 + s
-        # the four RK4 stages as one loop, so that the stage's code exists once (compile time)
+        # the four RK4 stages as one loop, so that the stage's code exists once (compile time);
+        # the loads move on to the next stage time (mid-step, end) at stages 2 and 4
         ky = kv = ka = kb = 0.0  # the previous stage's slope
         sy = sv = sa = sb = 0.0  # k1 + 2 k2 + 2 k3 + k4, summed left to right
         for q in range(4):
             first = q == 0
             h = 0.0 if first else (hs if q == 3 else 0.5 * hs)
+            if exact:  # at each stage time as t0 + j hs + h (the mid-step twice: the same value)
+                if q != 2:
+                    fa, la, lb, lc = loads_at(sig, t + h, r0, r1, r2)
+            elif q == 1 or q == 3:
+                _advance_loads(sig, ph)
+                fa, la, lb, lc = _loads_now(sig, ph, r0, r1, r2)
             ky, kv, ka, kb = _stage(
-                t + h, s + h, y if first else y + h * ky, v if first else v + h * kv,
+                s + h, y if first else y + h * ky, v if first else v + h * kv,
                 p1 if first else p1 + h * ka, p2 if first else p2 + h * kb, st, u, stuck, cli, plant,
-                act, limb, sig, cfg, r0, r1, r2, v1, k, wearer, tau_w,
+                act, limb, cfg, fa, la, lb, lc, v1, k, wearer, tau_w,
             )  # fmt: skip
             w = 2.0 if q == 1 or q == 2 else 1.0
             sy = ky if first else sy + w * ky
@@ -621,6 +658,7 @@ def integrate_period_chain(
     else:
         st.valve = valve_opening(dt, st.valve, u, act.valve_tau_s, act.valve_rate_limit_fs_per_s * cfg.u_max)
     st.y_m, st.v_m_s, st.p1_pa, st.p2_pa = y, v, p1, p2
+    st.phasor_k = -1.0 if exact else k_period + 1
     return hit
 
 

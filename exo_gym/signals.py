@@ -77,6 +77,16 @@ def phasor_seed(row, t, step, ph):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, inline="always")
+def phasor_restep(row, step, ph):  # pragma: no cover - compiled
+    """Keep a row's rotated sinusoids at their time; change the grid spacing to ``step`` [s]."""
+    for k in range(N_SINES):
+        if row[1 + 3 * k] != 0.0:
+            w = row[2 + 3 * k]
+            ph[k, 2] = math.sin(w * step)
+            ph[k, 3] = math.cos(w * step)
+
+
+@nb.njit(cache=True, inline="always")
 def phasor_advance(row, ph):  # pragma: no cover - compiled
     """Move a row's sinusoids one grid step on (see :func:`phasor_seed`)."""
     for k in range(N_SINES):
@@ -84,6 +94,27 @@ def phasor_advance(row, ph):  # pragma: no cover - compiled
             sn, cs, ds, dc = ph[k, 0], ph[k, 1], ph[k, 2], ph[k, 3]
             ph[k, 0] = sn * dc + cs * ds
             ph[k, 1] = cs * dc - sn * ds
+
+
+@nb.njit(cache=True, inline="always")
+def phasor_derivatives(row, ph):  # pragma: no cover - compiled
+    """(s, ds/dt, d2s/dt2) of the deterministic part of a row from its rotated sinusoids.
+
+    The same sums as :func:`signal_derivatives`, in the same order: at a period where the
+    rotation is seeded the two agree bit for bit.
+    """
+    s = row[0]
+    ds = 0.0
+    dds = 0.0
+    for k in range(N_SINES):
+        a = row[1 + 3 * k]
+        if a != 0.0:
+            w = row[2 + 3 * k]
+            sn = ph[k, 0]
+            s += a * sn
+            ds += a * w * ph[k, 1]
+            dds -= a * w * w * sn
+    return s, ds, dds
 
 
 @nb.njit(cache=True, inline="always")

@@ -37,7 +37,7 @@ import numpy as np
 
 from exo_gym.geometry import angle_of_rod, rod_kinematics
 from exo_gym.records import struct_dtype
-from exo_gym.signals import signal_derivatives
+from exo_gym.signals import PHASOR_RESEED_PERIODS, phasor_advance, phasor_derivatives, phasor_seed, signal_derivatives
 
 __all__ = ["INFO_DTYPE", "INFO_FIELDS", "INFO_KEYS", "OBS_FIELDS", "reference_at", "unpack_observation"]
 
@@ -102,6 +102,32 @@ def reference_at(sig, t, cfg):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, inline="always")
+def reference_now(st, k, t, sig, cfg):  # pragma: no cover - compiled
+    """:func:`reference_at` at period k (``t = k dt``), its sinusoids advanced by rotation.
+
+    ``st.ref_phasor`` holds the reference's sinusoids at the period ``st.ref_phasor_k``; one
+    rotation by ``dt`` moves them to the next period. They are computed afresh with ``sin``
+    and ``cos`` (:func:`exo_gym.signals.phasor_seed`) every
+    :data:`~exo_gym.signals.PHASOR_RESEED_PERIODS` periods and whenever the record does not
+    hold the previous period (a reset, a pinned signal, a repeated evaluation). Error: at most
+    about 64 rotations' rounding, ~1e-14 of each term's amplitude (and of its derivatives';
+    tested against ``sin``). With the config's ``exact_sines`` it is :func:`reference_at`.
+    """
+    if cfg.exact_sines != 0.0:
+        return reference_at(sig, t, cfg)
+    row = sig.reference
+    ph = st.ref_phasor
+    if k % PHASOR_RESEED_PERIODS == 0 or st.ref_phasor_k != k - 1:
+        phasor_seed(row, t, cfg.dt_s, ph)
+    else:
+        phasor_advance(row, ph)
+    st.ref_phasor_k = k
+    th, dth, ddth = phasor_derivatives(row, ph)
+    y, dy, ddy = rod_kinematics(th, dth, ddth, cfg.l5_m, cfg.l6_m, cfg.l7_m, cfg.theta_offset_rad)
+    return th, y, dy, ddy
+
+
+@nb.njit(cache=True, inline="always")
 def _clip(v, lo, hi):  # pragma: no cover - compiled
     return min(hi, max(lo, v))
 
@@ -135,9 +161,9 @@ def unpack_observation(ob, scale, shift):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, inline="always")
-def assess(st, t, sig, cfg, inf):  # pragma: no cover - compiled
-    """Fill the true-state entries of ``inf`` at time t; return (y_ref, dy_ref, ddy_ref, |e| / k_c)."""
-    th_ref, y_ref, dy_ref, ddy_ref = reference_at(sig, t, cfg)
+def assess(st, k, t, sig, cfg, inf):  # pragma: no cover - compiled
+    """Fill the true-state entries of ``inf`` at period k (time t = k dt); return (y_ref, dy_ref, ddy_ref, |e| / k_c)."""
+    th_ref, y_ref, dy_ref, ddy_ref = reference_now(st, k, t, sig, cfg)
     y = st.y_m
     e = y - y_ref
     z = abs(e) / cfg.k_c_m

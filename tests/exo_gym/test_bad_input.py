@@ -149,8 +149,8 @@ def test_env_constructor_rejects_wrong_types():
     with pytest.raises(TypeError, match="random_config"):
         ExoKneeEHAEnv(random_config=(0.8, 1.2))
     for bad in (1, "yes", None):
-        with pytest.raises(TypeError, match="exact_load_sines"):
-            ExoKneeEHAEnv(exact_load_sines=bad)
+        with pytest.raises(TypeError, match="exact_sines"):
+            ExoKneeEHAEnv(exact_sines=bad)
 
 
 @pytest.mark.parametrize("h", [0.0, -0.2, 1.5, math.nan])

@@ -26,7 +26,7 @@ TOL = {"paper": 1e-14, "random": 1e-14, "realistic": 1e-14, "harsh": 1e-14}
 def _kernel(st, t0, dt, nsub, u, stuck, extra, plant, act, limb, sig, cfg, r0, r1, r2, chain):  # pragma: no cover
     if chain:
         return integrate_period_chain(
-            st[0], t0, dt, nsub, u, stuck, extra, plant[0], act[0], limb[0], sig[0], cfg[0], r0, r1, r2
+            st[0], -1, t0, dt, nsub, u, stuck, extra, plant[0], act[0], limb[0], sig[0], cfg[0], r0, r1, r2, False
         )
     # period index -1: no previous period advanced this record, so the loads are computed afresh
     return integrate_period(st[0], -1, t0, dt, nsub, u, plant[0], sig[0], r0, r1, r2, False)
@@ -180,7 +180,7 @@ def _kernel_v1(st, t0, dt, nsub, u, stuck, extra, plant, act, limb, sig, cfg, r0
         k = land_gain(plant[0])
         n = orifice_substeps(nsub, dt, k, max(abs(st[0].valve), abs(u)), st[0].y_m, st[0].p1_pa, st[0].p2_pa, plant[0])
     hit = integrate_period_chain(
-        st[0], t0, dt, nsub, u, stuck, extra, plant[0], act[0], limb[0], sig[0], cfg[0], r0, r1, r2
+        st[0], -1, t0, dt, nsub, u, stuck, extra, plant[0], act[0], limb[0], sig[0], cfg[0], r0, r1, r2, False
     )
     return hit, n
 

@@ -11,13 +11,14 @@ decimated copy of the float arrays (to say *where* a mismatch starts).
 Re-record only when a change of behaviour is intended and explained in the commit:
 ``python tests/golden/record.py``.
 
-Re-recorded once since (``digests.json``, ``samples.npz``): the ideal integrator now
+Re-recorded twice since (``digests.json``, ``samples.npz``): the ideal integrator now
 advances the load signals' sinusoids by rotation instead of calling ``sin`` at every RK4
-stage time (2.2x fewer ns per env-step), which changes results in the last bits. The first
+stage time, and the reference's sinusoids are advanced from period to period the same way
+(together 2-3x fewer ns per env-step), which changes results in the last bits. The first
 version's record stays as ``digests_db9af2b.json`` and ``samples_db9af2b.npz``: the test
 checks the default kernel against it within stated tolerances (|delta y| <= 1e-9 m over
 the full runs; every termination, truncation and reset at the same step), and the kernel
-with ``exact_load_sines=True`` against it bit for bit.
+with ``exact_sines=True`` against it bit for bit.
 
 One intended change since db9af2b: in the residual SB3 VecEnv runs, the last entry of
 ``terminal_obs`` (the base action) is now the base action on the terminal observation,
@@ -63,7 +64,7 @@ SINGLE_STEPS = {"paper": 10_000, "random": 4_000}  # paper: through both fault w
 VECTOR_STEPS = 3_000
 VECTOR_HORIZON = 1_200  # truncation inside the run, so autoreset is exercised
 DECIMATE = 97
-#: Extra keyword arguments of every env the runs make (the test sets ``exact_load_sines``).
+#: Extra keyword arguments of every env the runs make (the test sets ``exact_sines``).
 ENV_KWARGS: dict = {}
 
 

@@ -1,14 +1,19 @@
 """Golden trajectories of the tiers, checked by ``tests/exo_gym/test_golden.py``.
 
-Two records, each to stay bit for bit as published:
+Two records, each to stay bit for bit:
 
-* the v0 tiers (``realistic``, ``harsh``, ``paper-realistic``, ``paper-harsh``), recorded
-  before the v1 tiers' hydraulic effects were added to the kernel (``tier_digests.json``,
-  ``tier_samples.npz``);
-* the v1 tiers (``realistic-v1``, ``harsh-v1``, ``harsh-v2``), recorded before the
-  kernel's compile-time restructuring (the chain's RK4 stages as one loop, the reset path
-  as called functions), which keeps every result (``v1_tier_digests.json``,
+* the v0 tiers (``realistic``, ``harsh``, ``paper-realistic``, ``paper-harsh``:
+  ``tier_digests.json``, ``tier_samples.npz``);
+* the v1 tiers (``realistic-v1``, ``harsh-v1``, ``harsh-v2``: ``v1_tier_digests.json``,
   ``v1_tier_samples.npz``).
+
+Recorded again when the reference's sinusoids came to be advanced by rotation (which
+changes results in the last bits). The records of the kernel before (commit 675dcc6,
+every reference value by ``sin``; ``*_675dcc6``) are the published behaviour: the test
+checks the default kernel against them within stated tolerances and the kernel with
+``exact_sines=True`` against them bit for bit. The v0 tiers' record was made before the
+v1 effects were added to the kernel, the v1 tiers' before the kernel's compile-time
+restructuring; both kept every bit through those changes.
 
 Public APIs only (``gym.make``, ``gym.make_vec``, ``baselines.make_controller``), every
 info entry of the v0 tiers, with autoresets in the vector runs.
@@ -33,6 +38,11 @@ RECORDS = {
     "v0": (SCENARIOS, "tier_digests.json", "tier_samples.npz"),
     "v1": (V1_SCENARIOS, "v1_tier_digests.json", "v1_tier_samples.npz"),
 }
+#: The records of the kernel that computed every sinusoid with ``sin`` (the published behaviour)
+EXACT_RECORDS = {
+    "v0": ("tier_digests_675dcc6.json", "tier_samples_675dcc6.npz"),
+    "v1": ("v1_tier_digests_675dcc6.json", "v1_tier_samples_675dcc6.npz"),
+}
 SEEDS = (0, 1, 2)
 #: Every info key of the v0 tiers (later versions may add keys; these are compared).
 INFO_KEYS = (
@@ -45,6 +55,8 @@ SINGLE_STEPS = 3_000
 VECTOR_STEPS = 2_000
 VECTOR_HORIZON = 700
 DECIMATE = 97
+#: Extra keyword arguments of every env the runs make (the test sets ``exact_sines``).
+ENV_KWARGS: dict = {}
 
 
 def _load_base():
@@ -60,7 +72,7 @@ def _single_run(scenario: str, seed: int, controller: str | None) -> dict[str, n
     from baselines import make_controller
 
     base = _load_base()
-    env = gym.make("exo_gym/ExoKneeEHA-v0", scenario=scenario)
+    env = gym.make("exo_gym/ExoKneeEHA-v0", scenario=scenario, **ENV_KWARGS)
     rec = base._Recorder()
     obs, info = env.reset(seed=seed)
     rec.add(obs=obs, **{f"info.{k}": float(info[k]) for k in INFO_KEYS})
@@ -84,7 +96,7 @@ def _vector_run(scenario: str, controller: str | None) -> dict[str, np.ndarray]:
     base = _load_base()
     venv = gym.make_vec(
         "exo_gym/ExoKneeEHA-v0", num_envs=len(SEEDS), vectorization_mode="vector_entry_point",
-        scenario=scenario, max_episode_steps=VECTOR_HORIZON,
+        scenario=scenario, max_episode_steps=VECTOR_HORIZON, **ENV_KWARGS,
     )  # fmt: skip
     rec = base._Recorder()
     obs, info = venv.reset(seed=list(SEEDS))
