@@ -210,7 +210,7 @@ def chain_breakdown(tier: str, n: int, seconds: float, pend: float) -> None:
     integ, meas, subs = best
     print(f"tier {tier}: one thread, N = {n}")
     print(f"measured: the whole step {whole:.0f} ns per env-step ({1e9 / whole / pend:.1f}x Pendulum-v1)")
-    print(f"measured: with exact_sines=True {exact:.0f} ns (the chain's load rotation saves {exact - whole:.0f} ns)")
+    print(f"measured: with exact_sines=True {exact:.0f} ns (the rotations and the linkage algebra save {exact - whole:.0f} ns)")
     print(
         f"  the chain's integrator alone {integ:.0f} ns ({subs:.1f} RK4 substeps a period, {integ / subs:.0f} ns each)"
     )

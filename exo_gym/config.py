@@ -35,6 +35,8 @@ CFG_DTYPE = struct_dtype(
         "l6_m": float,
         "l7_m": float,
         "theta_offset_rad": float,
+        "cos_theta_offset": float,  # cos and sin of theta_offset_rad (plant._limb_torque)
+        "sin_theta_offset": float,
         "termination_multiple": float,
         "w_track": float,
         "w_barrier": float,
@@ -87,10 +89,11 @@ class EnvConfig:
     accel_scale_m_s2: float = 5.0
     """Observation scale of the reference acceleration [m/s^2]."""
     exact_sines: bool = False
-    """Every sinusoid by ``sin`` and ``cos`` as the first kernel computed them (the ideal plant's
-    loads at every RK4 stage time, the reference at every period) instead of by rotation (the
-    ideal step about 2.5x slower): trajectories bit for bit those of releases before December
-    20, 2026 (the default differs from them by at most about 1e-10 m; docs/performance.md).
+    """Every sinusoid by ``sin`` and ``cos`` as the first kernel computed them (the loads at every
+    RK4 stage time, the reference at every period) instead of by rotation, and the limb's
+    linkage by its cosines and sines instead of their algebraic form (the ideal step about
+    2.5x slower): trajectories bit for bit those of releases before December 20, 2026 (the
+    default differs from them by at most about 1e-10 m; docs/performance.md).
     ``exact_load_sines``, its name in the release of December 20, is accepted with a
     ``DeprecationWarning``."""
 
@@ -190,6 +193,8 @@ class EnvConfig:
             "l6_m": g.l6_m,
             "l7_m": g.l7_m,
             "theta_offset_rad": g.theta_offset_rad,
+            "cos_theta_offset": math.cos(g.theta_offset_rad),
+            "sin_theta_offset": math.sin(g.theta_offset_rad),
             "termination_multiple": self.termination_multiple,
             "w_track": w_track,
             "w_barrier": w_barrier,

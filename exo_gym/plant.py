@@ -328,12 +328,32 @@ def passive_knee_moment(theta_deg, hip_deg):  # pragma: no cover - compiled
 
 @nb.njit(cache=True, inline="always")
 def _limb_torque(y, limb, cfg, v):  # pragma: no cover - compiled
-    """(passive knee torque tau [N m], J, J', theta') of the limb at rod state (y, v)."""
-    th = angle_of_rod(y, cfg.l5_m, cfg.l6_m, cfg.l7_m, cfg.theta_offset_rad)
-    _, jac, djac = rod_kinematics(th, 1.0, 0.0, cfg.l5_m, cfg.l6_m, cfg.l7_m, cfg.theta_offset_rad)
+    """(passive knee torque tau [N m], J, J', theta') of the limb at rod state (y, v).
+
+    The linkage's angle phi = theta - offset has ``cos(phi) = c`` (the law of cosines of
+    :func:`~exo_gym.geometry.angle_of_rod`, clipped to [-1, 1]) and ``sin(phi) = sqrt(1 - c^2)``
+    (0 <= phi <= pi), so J, J' and gravity's ``cos(theta)`` follow from c by algebra: one
+    arccosine (for the passive moment's angle) instead of an arccosine, two cosines and a sine.
+    The same values to rounding; with the config's ``exact_sines`` the trigonometric form.
+    """
+    l5, l6 = cfg.l5_m, cfg.l6_m
+    if cfg.exact_sines != 0.0:
+        th = angle_of_rod(y, l5, l6, cfg.l7_m, cfg.theta_offset_rad)
+        _, jac, djac = rod_kinematics(th, 1.0, 0.0, l5, l6, cfg.l7_m, cfg.theta_offset_rad)
+        cos_th = math.cos(th)
+    else:
+        c = (l6 * l6 + l5 * l5 - (y + cfg.l7_m) * (y + cfg.l7_m)) / (2.0 * l6 * l5)
+        c = min(1.0, max(-1.0, c))
+        th = math.acos(c) + cfg.theta_offset_rad
+        sn = math.sqrt(1.0 - c * c)
+        b = 2.0 * l5 * l6
+        r = math.sqrt(l5 * l5 + l6 * l6 - b * c)
+        jac = b * sn / (2.0 * r)
+        djac = b * c / (2.0 * r) - jac * jac / r
+        cos_th = c * cfg.cos_theta_offset - sn * cfg.sin_theta_offset
     dth = v / jac
     tau = (
-        limb.mass_kg * GRAVITY_M_S2 * limb.com_distance_m * math.cos(th)
+        limb.mass_kg * GRAVITY_M_S2 * limb.com_distance_m * cos_th
         + limb.passive_scale * passive_knee_moment(th / _DEG, limb.hip_flexion_deg)
         - limb.damping_nm_s_per_rad * dth
     )

@@ -17,9 +17,12 @@ from exo_gym.params import ActuationParams  # noqa: E402
 from exo_gym.plant import integrate_period, integrate_period_chain, land_gain, orifice_substeps  # noqa: E402
 from exo_gym.symbolic import SymbolicModel  # noqa: E402
 
-#: Relative agreement of one period with the kernel: a few ulps (the ideal kernel advances the
-#: loads' sinusoids by rotation within the period, the model calls ``sin``; measured 5.6e-16).
-TOL = {"paper": 1e-14, "random": 1e-14, "realistic": 1e-14, "harsh": 1e-14}
+#: Relative agreement of one period with the kernel: a few ulps on the ideal plant (the kernel
+#: advances the loads' sinusoids by rotation within the period, the model calls ``sin``;
+#: measured 5.6e-16); tens of ulps on the tiers, where the kernel also takes the limb's linkage
+#: by its algebraic form and the model by its cosines and sines (measured 1.04e-14 in the
+#: velocity, realistic).
+TOL = {"paper": 1e-14, "random": 1e-14, "realistic": 1e-13, "harsh": 1e-13}
 
 
 @nb.njit(cache=True)
