@@ -111,6 +111,12 @@ def loads_at(sig, t, r_li, r_le1, r_le2):  # pragma: no cover - compiled
     )
 
 
+@nb.njit(cache=True, error_model="numpy")
+def _loads_exact(sig, t, r_li, r_le1, r_le2):  # pragma: no cover - compiled
+    """:func:`loads_at` as a called function: the integrators' ``exact_sines`` path, compiled once."""
+    return loads_at(sig, t, r_li, r_le1, r_le2)
+
+
 @nb.njit(cache=True, inline="always")
 def _seed_loads(sig, ph, t, step):  # pragma: no cover - compiled
     """Start the load signals' rotated sinusoids at time t on a grid of ``step`` [s] (signals.phasor_seed)."""
@@ -326,6 +332,17 @@ def passive_knee_moment(theta_deg, hip_deg):  # pragma: no cover - compiled
     )
 
 
+@nb.njit(cache=True, error_model="numpy")
+def _linkage_trig(y, cfg):  # pragma: no cover - compiled
+    """(theta, J, J', cos(theta)) of rod position y by the linkage's cosines and sines (``exact_sines``).
+
+    A called function, not inlined: the compatibility path is compiled once.
+    """
+    th = angle_of_rod(y, cfg.l5_m, cfg.l6_m, cfg.l7_m, cfg.theta_offset_rad)
+    _, jac, djac = rod_kinematics(th, 1.0, 0.0, cfg.l5_m, cfg.l6_m, cfg.l7_m, cfg.theta_offset_rad)
+    return th, jac, djac, math.cos(th)
+
+
 @nb.njit(cache=True, inline="always")
 def _limb_torque(y, limb, cfg, v):  # pragma: no cover - compiled
     """(passive knee torque tau [N m], J, J', theta') of the limb at rod state (y, v).
@@ -338,9 +355,7 @@ def _limb_torque(y, limb, cfg, v):  # pragma: no cover - compiled
     """
     l5, l6 = cfg.l5_m, cfg.l6_m
     if cfg.exact_sines != 0.0:
-        th = angle_of_rod(y, l5, l6, cfg.l7_m, cfg.theta_offset_rad)
-        _, jac, djac = rod_kinematics(th, 1.0, 0.0, l5, l6, cfg.l7_m, cfg.theta_offset_rad)
-        cos_th = math.cos(th)
+        th, jac, djac, cos_th = _linkage_trig(y, cfg)
     else:
         c = (l6 * l6 + l5 * l5 - (y + cfg.l7_m) * (y + cfg.l7_m)) / (2.0 * l6 * l5)
         c = min(1.0, max(-1.0, c))
@@ -508,12 +523,9 @@ def integrate_period(st, k, t0, dt, nsub, u, plant, sig, r0, r1, r2, exact):  # 
     m = plant.mass_kg
     hit = False
     ph = st.load_phasor
-    if exact:
-        fa, la, lb, lc = loads_at(sig, t0, r0, r1, r2)
-    else:
-        if k % PHASOR_RESEED_PERIODS == 0 or st.phasor_k != k:
-            _seed_loads(sig, ph, t0, 0.5 * hs)
-        fa, la, lb, lc = _loads_now(sig, ph, r0, r1, r2)
+    if not exact and (k % PHASOR_RESEED_PERIODS == 0 or st.phasor_k != k):
+        _seed_loads(sig, ph, t0, 0.5 * hs)
+    fa = la = lb = lc = 0.0
     for j in range(nsub):
         t = t0 + j * hs
         # the four RK4 stages as one loop, so that the derivatives' code exists once (compile
@@ -523,11 +535,13 @@ def integrate_period(st, k, t0, dt, nsub, u, plant, sig, r0, r1, r2, exact):  # 
         for q in range(4):
             first = q == 0
             h = 0.0 if first else (hs if q == 3 else 0.5 * hs)
-            if q == 1 or q == 3:  # the next stage time, t + h
+            # the loads at the period's start, then at each next stage time (mid-step, end: stages 2, 4)
+            if q == 1 or q == 3 or (q == 0 and j == 0):
                 if exact:
-                    fa, la, lb, lc = loads_at(sig, t + h, r0, r1, r2)
+                    fa, la, lb, lc = _loads_exact(sig, t + h, r0, r1, r2)
                 else:
-                    _advance_loads(sig, ph)
+                    if q != 0:
+                        _advance_loads(sig, ph)
                     fa, la, lb, lc = _loads_now(sig, ph, r0, r1, r2)
             ky, kv, ka, kb = derivatives(
                 y if first else y + h * ky, v if first else v + h * kv, p1 if first else p1 + h * ka,
@@ -586,12 +600,8 @@ def _stage(
         opening = valve_opening(s, st.valve, u, act.valve_tau_s, act.valve_rate_limit_fs_per_s * cfg.u_max)
     q_in = dead_band(opening, act.valve_deadband_frac * cfg.u_max)
     mass = plant.mass_kg
-    if wearer:
-        f_limb, m_refl = limb_load_v1(y, v, limb, cfg, tau_w)
-        f_ext = f_ext + f_limb
-        mass = mass + m_refl
-    elif has_limb(limb):
-        f_limb, m_refl = limb_load(y, v, limb, cfg)
+    if wearer or has_limb(limb):  # one inlined copy of the limb (the v0 limb: a wearer's torque of 0 + 0.0)
+        f_limb, m_refl = limb_load_v1(y, v, limb, cfg, tau_w if wearer else 0.0)
         f_ext = f_ext + f_limb
         mass = mass + m_refl
     if v1:
@@ -633,7 +643,6 @@ def integrate_period_chain(
         elif st.phasor_step != 0.5 * hs:
             _restep_loads(sig, ph, 0.5 * hs)
             st.phasor_step = 0.5 * hs
-        fa, la, lb, lc = _loads_now(sig, ph, r0, r1, r2)
     for j in range(nsub):
         s = j * hs
         t = t0 + s
@@ -646,9 +655,10 @@ def integrate_period_chain(
             h = 0.0 if first else (hs if q == 3 else 0.5 * hs)
             if exact:  # at each stage time as t0 + j hs + h (the mid-step twice: the same value)
                 if q != 2:
-                    fa, la, lb, lc = loads_at(sig, t + h, r0, r1, r2)
-            elif q == 1 or q == 3:
-                _advance_loads(sig, ph)
+                    fa, la, lb, lc = _loads_exact(sig, t + h, r0, r1, r2)
+            elif q == 1 or q == 3 or (q == 0 and j == 0):  # the period's start, then each next stage time
+                if q != 0:
+                    _advance_loads(sig, ph)
                 fa, la, lb, lc = _loads_now(sig, ph, r0, r1, r2)
             ky, kv, ka, kb = _stage(
                 s + h, y if first else y + h * ky, v if first else v + h * kv,

@@ -101,6 +101,12 @@ def reference_at(sig, t, cfg):  # pragma: no cover - compiled
     return th, y, dy, ddy
 
 
+@nb.njit(cache=True, error_model="numpy")
+def _reference_exact(sig, t, cfg):  # pragma: no cover - compiled
+    """:func:`reference_at` as a called function: the ``exact_sines`` path, compiled once."""
+    return reference_at(sig, t, cfg)
+
+
 @nb.njit(cache=True, inline="always")
 def reference_now(st, k, t, sig, cfg):  # pragma: no cover - compiled
     """:func:`reference_at` at period k (``t = k dt``), its sinusoids advanced by rotation.
@@ -114,7 +120,7 @@ def reference_now(st, k, t, sig, cfg):  # pragma: no cover - compiled
     tested against ``sin``). With the config's ``exact_sines`` it is :func:`reference_at`.
     """
     if cfg.exact_sines != 0.0:
-        return reference_at(sig, t, cfg)
+        return _reference_exact(sig, t, cfg)
     row = sig.reference
     ph = st.ref_phasor
     if k % PHASOR_RESEED_PERIODS == 0 or st.ref_phasor_k != k - 1:
