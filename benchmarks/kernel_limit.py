@@ -26,7 +26,11 @@ arccosine, the reward's logarithm). This script
    takes) and the sensor model (``sensing.measure``); the rest of the step (commands,
    delay buffer, faults, reference, reward, info) is the difference.
 
-Usage: ``python benchmarks/kernel_limit.py [--n 1024] [--seconds 2] [--tier realistic|none]``
+6. with ``--asm``, compiles the ideal stepping loop afresh (no cache: about a minute) and
+   counts its double-precision arithmetic instructions, scalar (``*sd``) against packed
+   (``*pd``, several envs per instruction): whether the compiler vectorised any of it.
+
+Usage: ``python benchmarks/kernel_limit.py [--n 1024] [--seconds 2] [--tier realistic|none] [--asm]``
 (pin to one core: ``taskset -c 0``). Pendulum-v1's rate in the same process is printed as
 the yardstick.
 """
@@ -210,12 +214,44 @@ def chain_breakdown(tier: str, n: int, seconds: float, pend: float) -> None:
     integ, meas, subs = best
     print(f"tier {tier}: one thread, N = {n}")
     print(f"measured: the whole step {whole:.0f} ns per env-step ({1e9 / whole / pend:.1f}x Pendulum-v1)")
-    print(f"measured: with exact_sines=True {exact:.0f} ns (the rotations and the linkage algebra save {exact - whole:.0f} ns)")
+    print(
+        f"measured: with exact_sines=True {exact:.0f} ns (the rotations and the linkage algebra save {exact - whole:.0f} ns)"
+    )
     print(
         f"  the chain's integrator alone {integ:.0f} ns ({subs:.1f} RK4 substeps a period, {integ / subs:.0f} ns each)"
     )
     print(f"  the sensor model alone {meas:.0f} ns")
     print(f"  the rest (commands, delay, faults, reference, reward, info, loop) {whole - integ - meas:.0f} ns")
+
+
+def vector_ops() -> None:
+    """Print the scalar and packed double arithmetic of the ideal stepping loop's machine code."""
+    import re
+    import subprocess
+    import sys
+    from collections import Counter
+
+    if os.environ.get("EXO_GYM_ASM_CHILD") != "1":  # cached code cannot be inspected: a child on an empty cache
+        import tempfile
+
+        with tempfile.TemporaryDirectory(prefix="exo_gym_asm_") as tmp:
+            env = {**os.environ, "EXO_GYM_ASM_CHILD": "1", "NUMBA_CACHE_DIR": tmp}
+            subprocess.run([sys.executable, __file__, "--asm"], env=env, check=True)
+        return
+    from exo_gym import kernels
+
+    e = Engine(8, EnvConfig())
+    e.reset(list(range(8)), np.random.default_rng(0))
+    e.step(np.zeros(8))
+    fn = kernels._ideal_step_rows
+    ops = Counter(re.findall(r"^\s+(v?[a-z0-9]+)\s", fn.inspect_asm(fn.signatures[0]), re.M))
+    arith = {k: v for k, v in ops.items() if re.fullmatch(r"v?(add|sub|mul|div|sqrt|fmadd\w*|max|min)(s|p)d", k)}
+    scalar = sum(v for k, v in arith.items() if k.endswith("sd"))
+    packed = sum(v for k, v in arith.items() if k.endswith("pd"))
+    print(
+        f"ideal stepping loop's machine code: {sum(ops.values())} instructions; double arithmetic {scalar} scalar,"
+        f" {packed} packed (vectorised across envs); {ops.get('callq', 0) + ops.get('call', 0)} calls"
+    )
 
 
 def pendulum_rate(seconds: float) -> float:
@@ -236,7 +272,11 @@ def main() -> None:
     p.add_argument("--n", type=int, default=1024, help="envs in the batch (default 1024)")
     p.add_argument("--seconds", type=float, default=2.0, help="timing per figure (default 2)")
     p.add_argument("--tier", default="realistic", help="tier of the chain's breakdown, or 'none' (default realistic)")
+    p.add_argument("--asm", action="store_true", help="only count the ideal loop's scalar and packed arithmetic")
     a = p.parse_args()
+    if a.asm:
+        vector_ops()
+        return
     if a.n < 1:
         p.error(f"--n must be >= 1, got {a.n}")
     if not a.seconds > 0:
