@@ -319,9 +319,13 @@ def _step_row(i, b, c, action, full):  # pragma: no cover - compiled
     b.terminated[i] = is_terminal(z, hit, c)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, error_model="numpy")
 def _write_columns(lo, hi, b, cols):  # pragma: no cover - compiled
     """Copy the reported info entries of envs lo..hi-1 into ``cols`` (if it has columns).
+
+    A called function (once per block of envs, so free at run time): inlined into the
+    stepping loops it cost their first compilation about a third (16.5 s against 26.8 s
+    for the ideal loop, one core).
 
     Entry by entry over the block's envs, after the block is stepped: each column is
     written in one sequential run. Measured on one thread at N = 1024: 25-40 ns per env
