@@ -116,8 +116,6 @@ class Engine:
         #: full stepping loops over the ideal ones. Set at every reset; an autoreset can
         #: only set ``chain`` to the configuration's ``tier_draw``, which this includes.
         self.full = bool(self.cfg[0]["tier_draw"] != 0.0)
-        #: Whether a reset draws a tier (picks the reset loops; pinned chain options are applied after them).
-        self._tier_draw = self.full
         self._mask_keys = tuple("_" + key for key in (*INFO_KEYS, "k_c"))
         self._k_c_all = np.full(n, config.k_c_m)
 
@@ -154,7 +152,7 @@ class Engine:
             else:
                 b.episodes[i] += 1
             self.started[i] = True
-        _reset_all[self._tier_draw](self.n, mask, b, self.templates, self.cfg)
+        _reset_all(self.n, mask, b, self.templates, self.cfg)
         if pins:
             self._apply_options(pins, mask)
         self.full = bool(self.cfg[0]["tier_draw"] != 0.0 or (b.state["chain"] != 0.0).any())
@@ -255,7 +253,7 @@ class Engine:
         """Go on to the next episode of every env in ``mask`` (no new seed)."""
         self._columns = None
         self.b.episodes[mask] += 1
-        _reset_all[self._tier_draw](self.n, mask, self.b, self.templates, self.cfg)
+        _reset_all(self.n, mask, self.b, self.templates, self.cfg)
 
     def ended(self) -> np.ndarray:
         """Envs whose episode ended at the last step (terminated or truncated)."""

@@ -178,8 +178,7 @@ def _observe_row(i, b, c, u_cmd, u, h, d, hit, first, full):  # pragma: no cover
 
 
 @nb.njit(cache=True, inline="always")
-def _draw_row(i, b, tpl, c, full):  # pragma: no cover - compiled
-    """Draw env i's episode; ``full`` (a compile-time constant) False leaves the tier draw out (``tier_draw == 0``)."""
+def _draw_row(i, b, tpl, c):  # pragma: no cover - compiled
     b.keys[i] = mix64(b.base_keys[i] ^ mix64(np.uint64(b.episodes[i])))
     t = tpl[0]
     b.plant[i] = t.plant
@@ -190,7 +189,7 @@ def _draw_row(i, b, tpl, c, full):  # pragma: no cover - compiled
     b.faults[i] = t.faults
     if c.random_draw != 0.0:
         draw_random(b.plant[i], b.sig[i], b.faults[i], t.rc, b.keys[i])
-    if full and c.tier_draw != 0.0:
+    if c.tier_draw != 0.0:
         draw_tier(b.plant[i], b.act[i], b.sen[i], b.limb[i], b.faults[i], t.tc, b.keys[i])
     b.state[i].chain = c.tier_draw
 
@@ -205,30 +204,16 @@ def _draw_row(i, b, tpl, c, full):  # pragma: no cover - compiled
 # 42-48 s after; the first step of a vector env on realistic-v1 182 s before, 56-73 s after;
 # env-steps/s unchanged within the machine's noise; results bit for bit the same (the golden
 # trajectories, v1 tiers included). ``benchmarks/cold_start.py`` measures it.
-# The reset path comes in two variants like the stepping loops: ``*_ideal`` for configurations
-# without a tier draw (their episodes never start on the chain), which leaves the tier draw
-# and the sensor model out of the compiled code (what a first ``gym.make`` of the default
-# env compiles: about a quarter less), and the full one.
-@nb.njit(cache=True, inline="always")
-def _observe_start(i, b, c, full):  # pragma: no cover - compiled
-    h, d = fault_values(b.faults[i], b.k[i] * c.dt_s, c.delta_max)
-    _observe_row(i, b, c, 0.0, 0.0, h, d, False, True, full)
-
-
 @nb.njit(cache=True, error_model="numpy")
 def _observe_now(i, b, c):  # pragma: no cover - compiled
     """Fill env i's info and observation at its current time, without a step (reset, pinned state)."""
-    _observe_start(i, b, c, True)
+    h, d = fault_values(b.faults[i], b.k[i] * c.dt_s, c.delta_max)
+    _observe_row(i, b, c, 0.0, 0.0, h, d, False, True, True)
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _observe_now_ideal(i, b, c):  # pragma: no cover - compiled
-    """:func:`_observe_now` for an env off the chain (``state.chain == 0``)."""
-    _observe_start(i, b, c, False)
-
-
-@nb.njit(cache=True, inline="always")
-def _start_row(i, b, c, full):  # pragma: no cover - compiled
+def _init_row(i, b, c):  # pragma: no cover - compiled
+    """Start env i's drawn episode: the state on the reference, empty buffers, the first observation."""
     b.k[i] = 0
     st = b.state[i]
     initial_state_on_reference(st, b.plant[i], b.limb[i], b.sig[i], c)
@@ -243,36 +228,14 @@ def _start_row(i, b, c, full):  # pragma: no cover - compiled
     inf.sensor_fault_position = 0.0
     inf.sensor_fault_pressure_bore = 0.0
     inf.sensor_fault_pressure_rod = 0.0
-    if full:
-        _observe_now(i, b, c)
-    else:
-        _observe_now_ideal(i, b, c)
-
-
-@nb.njit(cache=True, error_model="numpy")
-def _init_row(i, b, c):  # pragma: no cover - compiled
-    """Start env i's drawn episode: the state on the reference, empty buffers, the first observation."""
-    _start_row(i, b, c, True)
-
-
-@nb.njit(cache=True, error_model="numpy")
-def _init_row_ideal(i, b, c):  # pragma: no cover - compiled
-    """:func:`_init_row` for an episode off the chain."""
-    _start_row(i, b, c, False)
+    _observe_now(i, b, c)
 
 
 @nb.njit(cache=True, error_model="numpy")
 def _begin_row(i, b, tpl, c):  # pragma: no cover - compiled
     """Draw env i's episode from its key and episode counter, and start it."""
-    _draw_row(i, b, tpl, c, True)
+    _draw_row(i, b, tpl, c)
     _init_row(i, b, c)
-
-
-@nb.njit(cache=True, error_model="numpy")
-def _begin_row_ideal(i, b, tpl, c):  # pragma: no cover - compiled
-    """:func:`_begin_row` for a configuration without a tier draw (``tier_draw == 0``)."""
-    _draw_row(i, b, tpl, c, False)
-    _init_row_ideal(i, b, c)
 
 
 @nb.njit(cache=True, inline="always")
@@ -360,10 +323,7 @@ def _step_loop(lo, hi, pending, b, tpl, c, action, cols, full):  # pragma: no co
     for i in range(lo, hi):
         if pending[i]:
             b.episodes[i] += 1
-            if full:
-                _begin_row(i, b, tpl, c)
-            else:  # the ideal loops run only while no env is on the chain and the config draws no tier
-                _begin_row_ideal(i, b, tpl, c)
+            _begin_row(i, b, tpl, c)
             b.reward[i] = 0.0
             b.terminated[i] = False
         else:
@@ -414,27 +374,9 @@ def _reset_threaded(n, chunks, mask, b, tpl, cfg):  # pragma: no cover - compile
         _reset_rows(j * n // chunks, (j + 1) * n // chunks, mask, b, tpl, cfg)
 
 
-@nb.njit(cache=True, error_model="numpy")
-def _ideal_reset_rows(lo, hi, mask, b, tpl, cfg):  # pragma: no cover - compiled
-    c = cfg[0]
-    for i in range(lo, hi):
-        if mask[i]:
-            _begin_row_ideal(i, b, tpl, c)
-
-
-@nb.njit(cache=True, parallel=True, error_model="numpy")
-def _ideal_reset_threaded(n, chunks, mask, b, tpl, cfg):  # pragma: no cover - compiled
-    for j in nb.prange(chunks):
-        _ideal_reset_rows(j * n // chunks, (j + 1) * n // chunks, mask, b, tpl, cfg)
-
-
 #: Stepping loops by path: ``[True]`` may meet chain rows, ``[False]`` may not (the engine chooses).
 _step_all = {True: BatchKernel(_step_rows, _step_threaded), False: BatchKernel(_ideal_step_rows, _ideal_step_threaded)}
-#: Reset loops: ``[True]`` for a configuration with a tier draw, ``[False]`` without one.
-_reset_all = {
-    True: BatchKernel(_reset_rows, _reset_threaded),
-    False: BatchKernel(_ideal_reset_rows, _ideal_reset_threaded),
-}
+_reset_all = BatchKernel(_reset_rows, _reset_threaded)
 
 
 @nb.njit(cache=True, error_model="numpy")

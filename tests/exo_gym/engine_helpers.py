@@ -22,10 +22,7 @@ def make_engine(
     e.b.base_keys[:] = base
     e.b.episodes[:] = 0
     e.started[:] = True
-    # the full reset loop, whatever the config: the engine itself takes the ideal one for a
-    # config without a tier draw, so tests comparing these engines with gym.make's also check
-    # that the two loops agree bit for bit
-    _reset_all[True](n, np.ones(n, dtype=bool), e.b, e.templates, e.cfg)
+    _reset_all(n, np.ones(n, dtype=bool), e.b, e.templates, e.cfg)
     return e
 
 

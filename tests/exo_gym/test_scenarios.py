@@ -153,7 +153,7 @@ def test_env_reset_draw_equals_batch_draw():
     env.reset()
     e = make_engine(1, keys=eb.base_keys, **config_kwargs(env.unwrapped.config))
     e.b.episodes[0] = 1
-    _reset_all[True](1, np.ones(1, dtype=bool), e.b, e.templates, e.cfg)
+    _reset_all(1, np.ones(1, dtype=bool), e.b, e.templates, e.cfg)
     assert same(e.b.plant, eb.plant) and same(e.b.sig, eb.sig) and same(e.b.faults, eb.faults)
 
 
