@@ -40,7 +40,7 @@ from baselines.policies import (
     policy_names,
     register_policy,
 )
-from baselines.protocol import get_tier
+from baselines.protocol import PROTOCOL_ENV_KWARGS, get_tier
 from exo_gym._validate import validate_actions
 
 __all__ = [
@@ -61,9 +61,11 @@ REFERENCE = "blf-ftc"
 
 
 def _make_vec(scenario: str, n: int, max_steps: int, env_kwargs: Mapping[str, Any] | None) -> Any:
+    """The evaluation's vector env: the protocol's env arguments (``PROTOCOL_ENV_KWARGS``), then ``env_kwargs``."""
     from exo_gym.vector import ExoKneeEHAVectorEnv
 
-    return ExoKneeEHAVectorEnv(num_envs=n, max_episode_steps=max_steps, scenario=scenario, **dict(env_kwargs or {}))
+    kwargs = {**PROTOCOL_ENV_KWARGS, **dict(env_kwargs or {})}
+    return ExoKneeEHAVectorEnv(num_envs=n, max_episode_steps=max_steps, scenario=scenario, **kwargs)
 
 
 def run_batch(
@@ -260,7 +262,8 @@ def evaluate(
         name: label in the result (default: the policy's).
         batch_size: seeds per vector env.
         progress: show a tqdm bar over env-steps.
-        env_kwargs: further arguments of the env (not the protocol when given).
+        env_kwargs: further arguments of the env, over the protocol's own (``PROTOCOL_ENV_KWARGS``,
+            ``exact_sines=True``); not the protocol when given.
         keep_records: also return the per-seed records (``records``): True for all, or
             the seeds whose records to keep (copied out of the batch buffers).
         torch_threads: torch's intra-op threads during the run (None: leave as is).

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 __all__ = [
     "BENCHMARK_SEEDS",
     "EPISODE_STEPS",
+    "PROTOCOL_ENV_KWARGS",
     "EVAL_SEEDS",
     "PROTOCOL_VERSION",
     "TIER_NAMES",
@@ -38,6 +39,14 @@ PROTOCOL_VERSION: str = "1"
 TIER_NAMES: tuple[str, ...] = ("paper", "random", "realistic", "harsh", "realistic-v1", "harsh-v1", "harsh-v2")
 #: Episode length in control periods (10 s at 0.5 ms).
 EPISODE_STEPS: int = 20000
+#: The env arguments every protocol run steps with: the arithmetic the published tables were
+#: made with (every sinusoid and the limb's linkage by ``sin`` and ``cos``; see
+#: ``EnvConfig.exact_sines``). The default kernel advances the sinusoids by rotation, which
+#: differs by rounding (at most about 1e-10 m); a high-gain controller amplifies that over an
+#: episode (``blf-chain`` on realistic-v1: single episodes' RMS error by up to 6 %, the
+#: table's aggregate 0.05279 -> 0.05275 mm), so the protocol pins the arithmetic and its
+#: numbers stay reproducible bit for bit. Training and the vector env default to the fast kernel.
+PROTOCOL_ENV_KWARGS: dict = {"exact_sines": True}
 #: Held-out seeds of the benchmark, never used in training or tuning.
 BENCHMARK_SEEDS: tuple[int, ...] = tuple(range(1000, 1100))
 #: Seeds for model selection (the evaluation callback of training, tuning).

@@ -168,3 +168,27 @@ def test_repeated_seeds_warn_that_they_count_again():
     with pytest.warns(UserWarning, match=r"seeds repeat \[3\].*3 episodes, 2 distinct"):
         res = evaluate("pid", "random", [3, 4, 3], max_steps=5, reference=None)
     assert len(res["per_seed"]) == 3
+
+
+def test_the_protocol_steps_with_the_published_arithmetic_and_reproduces_a_published_episode():
+    """evaluate() pins exact_sines=True: blf-chain's realistic-v1 episode of seed 1095 as published, bit for bit.
+
+    The default kernel (sinusoids by rotation) differs by rounding, which this high-gain
+    controller amplifies to a 5.6 % different RMS error over that episode: the check can fail.
+    """
+    import json
+    from pathlib import Path
+
+    from baselines.evaluation import _make_vec
+
+    venv = _make_vec("realistic-v1", 1, 10, None)
+    assert venv.config.exact_sines is True
+    venv.close()
+    published = json.loads(
+        (Path(__file__).resolve().parents[2] / "docs/figures/benchmark/realistic-v1/benchmark.json").read_text()
+    )
+    want = next(r for r in published["per_seed"]["blf-chain"] if r["seed"] == 1095)
+    got = evaluate("blf-chain", "realistic-v1", [1095], reference=None)["per_seed"][0]
+    assert got["rmse_m"] == want["rmse_m"] and got["u_cmd_tv"] == want["u_cmd_tv"]
+    fast = evaluate("blf-chain", "realistic-v1", [1095], reference=None, env_kwargs={"exact_sines": False})
+    assert fast["per_seed"][0]["rmse_m"] != want["rmse_m"]
