@@ -65,7 +65,7 @@ STATE_DTYPE = struct_dtype(
         "valve_rate": float,
         "p1_lag": float,
         "p2_lag": float,
-        # the ideal integrator's load sinusoids advanced by rotation (plant.integrate_period)
+        # the load sinusoids advanced by rotation (plant.integrate_period and integrate_period_chain)
         "load_phasor": (float, (len(DISTURBANCE_NAMES), N_SINES, 4)),
         "phasor_k": float,
         "phasor_step": float,  # the chain's grid spacing of load_phasor [s] (plant.integrate_period_chain)
