@@ -13,7 +13,9 @@ Sub-env ``i`` of one :class:`exo_gym.vector.ExoKneeEHAVectorEnv` runs seed ``see
 its first episode: the policy sees the stacked observations ``(N, 8)`` at every step,
 an env's record stops at its termination or truncation, and after that its action is
 replaced by 0 (the vector env's NEXT_STEP autoreset starts a new episode there, which is
-never recorded). Per-episode results equal :func:`baselines.runner.run_episode` on the
+never recorded). A policy with a ``set_active(rows)`` method (``mpc``, ``oracle``, the
+safety filter: Python loops over the envs) is told which envs are still running and
+computes only those; a vectorised policy computes every row, finished ones included. Per-episode results equal :func:`baselines.runner.run_episode` on the
 same seeds (bit for bit for the scripted controllers).
 """
 
@@ -104,6 +106,7 @@ def run_batch(
     if isinstance(max_steps, bool) or not isinstance(max_steps, (int, np.integer)) or max_steps < 1:
         raise ValueError(f"max_steps must be a positive integer, got {max_steps!r}")
     own = venv is None
+    set_active = None
     if own:
         venv = _make_vec(scenario, n, int(max_steps), env_kwargs)
     try:
@@ -119,6 +122,12 @@ def run_batch(
         k_c = np.asarray(info["k_c"], dtype=float) if "k_c" in info else np.full(n, float(venv.k_c))
         _reset_policy(policy, n)
         call = _predict_call(policy)
+        # a policy with set_active(rows) computes only the envs whose episode is still running
+        set_active = getattr(policy, "set_active", None)
+        if not callable(set_active):
+            set_active = None
+        if set_active is not None:
+            set_active(None)
         start = np.ones(n, dtype=bool)
         no_start = np.zeros(n, dtype=bool)
         done = np.zeros(n, dtype=bool)
@@ -142,6 +151,8 @@ def run_batch(
                 n_steps[ended] = step
                 terminated[ended] = term[ended]
                 done |= ended
+                if set_active is not None and not done.all():
+                    set_active(~done)
             if progress is not None and (step % 500 == 0 or done.all()):
                 progress.update(pending)
                 pending = 0
@@ -150,6 +161,8 @@ def run_batch(
         if not done.all():  # pragma: no cover - the vector env truncates at max_steps
             raise RuntimeError("some episodes neither terminated nor truncated within max_steps")
     finally:
+        if set_active is not None:
+            set_active(None)
         if own:
             venv.close()
     records = []
@@ -265,7 +278,9 @@ def evaluate(
             the seeds whose records to keep (copied out of the batch buffers).
         torch_threads: torch's intra-op threads during the run (None: leave as is).
         shield: a safety filter around the policy (:mod:`baselines.shield`, ``"mpc"``); the
-            result then also holds ``shield`` and ``shield_intervention_rate``.
+            result then also holds ``shield``, ``shield_intervention_rate`` and its counts
+            ``shield_interventions`` / ``shield_periods`` (the control periods of the recorded
+            episodes: one per env-step up to each episode's end).
 
     Returns:
         ``{"policy", "tier", "scenario", "seeds", "max_steps", "protocol", "reference",
@@ -379,6 +394,31 @@ def evaluate(
     if shield is not None:
         out["shield"] = shield
         out["shield_intervention_rate"] = pol.intervention_rate
+        out["shield_interventions"] = int(pol.interventions)
+        out["shield_periods"] = int(pol.periods)
+    timing = _controller_timing(pol)
+    if timing:
+        out["controller_timing"] = timing
     if keep:
         out["records"] = records
+    return out
+
+
+def _controller_timing(policy: Any) -> dict[str, Any]:
+    """Median, p99 and mean of a controller's recorded solve and step times [us] (``mpc``, ``oracle``, the filter).
+
+    Read from ``solve_times_s`` (one QP solve each) and ``step_times_s`` (the controller's
+    whole work for one env and period) where the policy keeps them; empty otherwise.
+    """
+    out: dict[str, Any] = {}
+    for key, name in (("solve_times_s", "solve"), ("step_times_s", "step")):
+        times = getattr(policy, key, None)
+        if isinstance(times, list) and times:
+            us = np.asarray(times) * 1e6
+            out[f"{name}_us_median"] = float(np.median(us))
+            out[f"{name}_us_p99"] = float(np.percentile(us, 99))
+            out[f"{name}_us_mean"] = float(us.mean())
+            out["n_solves" if name == "solve" else "n_controller_steps"] = int(us.size)
+    if out and hasattr(policy, "estimator_resets"):
+        out["estimator_resets"] = int(policy.estimator_resets)
     return out

@@ -547,11 +547,36 @@ class MPCController(BatchController):
         #: times the estimator diverged and was started again from the measurement (all envs)
         self.estimator_resets = 0
         self._rows_state: list[dict[str, Any]] = []
+        self._active: np.ndarray | None = None
 
     # -- per-env state ------------------------------------------------------------------------------
     def _allocate(self, n: int) -> None:
         super()._allocate(n)
         self._rows_state = [{} for _ in range(n)]
+        self._active = None
+
+    def reset(self, n_envs: int | None = None) -> None:
+        """Reset every env's estimate and plan (optionally for a new batch size); every env active again."""
+        super().reset(n_envs)
+        self._active = None
+
+    def set_active(self, rows: np.ndarray | None) -> None:
+        """From the next call on, compute only the envs where ``rows`` ((N,) bool) is True; None: all.
+
+        The batched evaluation calls it when episodes end (:func:`baselines.evaluation.run_batch`):
+        a finished env's action is discarded, and this controller costs about a millisecond per env
+        and period in Python. An inactive env's action is 0 and its estimate and plan stay as they
+        were; a batch of another size makes every env active again.
+        """
+        self._active = None if rows is None else np.asarray(rows, dtype=np.bool_).reshape(-1).copy()
+
+    def _active_rows(self, n: int) -> Any:
+        """The envs to compute in a call over ``n`` observations (:meth:`set_active`); the others' actions set to 0."""
+        act = getattr(self, "_active", None)
+        if act is None or act.shape[0] != n:
+            return range(n)
+        self._act[~act] = 0.0
+        return np.flatnonzero(act).tolist()
 
     def _begin(self, r: dict[str, Any], si: np.ndarray) -> None:
         fn = self._fn
@@ -636,7 +661,7 @@ class MPCController(BatchController):
 
     def _run(self, obs: np.ndarray, reset: np.ndarray) -> None:
         si_all = obs.astype(np.float64) * self._scale + self._shift
-        for i in range(obs.shape[0]):
+        for i in self._active_rows(obs.shape[0]):
             tic = time.perf_counter()
             self._act[i] = self._step_env(i, si_all[i], bool(reset[i]))
             self.step_times_s.append(time.perf_counter() - tic)

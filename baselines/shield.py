@@ -89,6 +89,13 @@ class SafetyFilter(MPCController):
         if hasattr(self.policy, "reset"):
             self.policy.reset(n_envs)
 
+    def set_active(self, rows: np.ndarray | None) -> None:
+        """:meth:`MPCController.set_active`, passed on to the wrapped policy when it has one."""
+        super().set_active(rows)
+        inner = getattr(self.policy, "set_active", None)
+        if callable(inner):
+            inner(rows)
+
     def _policy_actions(self, obs: np.ndarray, reset: np.ndarray) -> np.ndarray:
         try:
             out = self.policy.predict(obs, episode_start=reset.copy(), deterministic=True)
@@ -100,7 +107,7 @@ class SafetyFilter(MPCController):
     def _run(self, obs: np.ndarray, reset: np.ndarray) -> None:
         a_policy = self._policy_actions(obs, reset)
         si_all = obs.astype(np.float64) * self._scale + self._shift
-        for i in range(obs.shape[0]):
+        for i in self._active_rows(obs.shape[0]):
             tic = time.perf_counter()
             r = self._rows_state[i]
             if reset[i] or not r:

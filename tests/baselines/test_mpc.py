@@ -165,3 +165,46 @@ def test_the_compiled_ekf_is_the_numpy_formulation(gate_channel) -> None:
         assert gated[gate_channel] == before["gated"][gate_channel] + 1
     np.testing.assert_allclose(r["z"], z, rtol=1e-10, atol=1e-10 * np.max(np.abs(z)))
     np.testing.assert_allclose(r["P"], P, rtol=1e-8, atol=1e-10 * np.max(np.abs(P)))
+
+
+class _EveryRow:
+    """The wrapped controller without ``set_active``: the batched loop computes every env at every period."""
+
+    def __init__(self, inner) -> None:  # noqa: ANN001
+        self.inner, self.name = inner, inner.name
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):  # noqa: ANN001, ANN201
+        return self.inner.predict(obs, state, episode_start, deterministic)
+
+    def reset(self, n_envs=None) -> None:  # noqa: ANN001
+        self.inner.reset(n_envs)
+
+
+def test_finished_episodes_cost_nothing_and_change_nothing() -> None:
+    """The batched loop asks mpc only for the envs still running; every episode's result is the same bit for bit.
+
+    harsh-v1 seeds 1044 and 1000 terminate at periods 214 and 1007 (their full episodes, as in
+    docs/figures/mpc), seed 1033 runs to the 1100-period cut.
+    """
+    import json
+    from pathlib import Path
+
+    from baselines.evaluation import evaluate
+    from exo_gym.vector import ExoKneeEHAVectorEnv
+
+    venv = ExoKneeEHAVectorEnv(num_envs=1, scenario="harsh-v1")
+    seeds = [1044, 1000, 1033]
+    skip, every = MPCController(venv), MPCController(venv)
+    venv.close()
+    a = evaluate(skip, "harsh-v1", seeds, max_steps=1100, reference=None)
+    b = evaluate(_EveryRow(every), "harsh-v1", seeds, max_steps=1100, reference=None)
+    assert [p["n_steps"] for p in a["per_seed"]] == [214, 1007, 1100]
+    assert a["per_seed"] == b["per_seed"]
+    assert len(skip.step_times_s) == 214 + 1007 + 1100  # one controller step per env and recorded period
+    assert len(every.step_times_s) == 3 * 1100
+    assert skip._active is None  # the loop leaves the controller computing every env again
+    stored = Path(__file__).resolve().parents[2] / "docs" / "figures" / "mpc" / "harsh-v1-1000-1049.json"
+    if stored.is_file():  # the full episodes of the shipped 100-episode run
+        ref = {p["seed"]: p for p in json.loads(stored.read_text())["per_seed"]}
+        for p in a["per_seed"][:2]:
+            assert p == ref[p["seed"]]

@@ -112,3 +112,40 @@ def test_benchmark_adds_the_shielded_methods(tmp_path) -> None:  # noqa: ANN001
     assert shielded["policy"] == "pid+shield" and 0.0 <= shielded["shield_intervention_rate"] <= 1.0
     assert shielded["budget"].startswith("scripted + shield (")
     assert "| pid+shield | scripted + shield (" in res["table"]
+
+
+def test_the_filter_skips_finished_episodes_bit_for_bit() -> None:
+    """pid+shield on harsh-v1: episodes end at different periods; the loop filters only the running ones.
+
+    The result equals that of a loop that filters every env at every period, and the intervention
+    rate counts the recorded periods only.
+    """
+    from exo_gym.vector import ExoKneeEHAVectorEnv
+
+    class _EveryRow:
+        def __init__(self, inner) -> None:  # noqa: ANN001
+            self.inner, self.name = inner, inner.name
+
+        def predict(self, obs, state=None, episode_start=None, deterministic=True):  # noqa: ANN001, ANN201
+            return self.inner.predict(obs, state, episode_start, deterministic)
+
+        def reset(self, n_envs=None) -> None:  # noqa: ANN001
+            self.inner.reset(n_envs)
+
+    venv = ExoKneeEHAVectorEnv(num_envs=1, scenario="harsh-v1")
+    skip = SafetyFilter(venv, make_controller("pid", venv))
+    every = SafetyFilter(venv, make_controller("pid", venv))
+    venv.close()
+    seeds = [1000, 1001, 1002]
+    a = evaluate(skip, "harsh-v1", seeds, max_steps=600, reference=None)
+    b = evaluate(_EveryRow(every), "harsh-v1", seeds, max_steps=600, reference=None)
+    assert a["per_seed"] == b["per_seed"]
+    n = [p["n_steps"] for p in a["per_seed"]]
+    assert len(set(n)) > 1, n  # the episodes end at different periods (else the test shows nothing)
+    assert skip.periods == sum(n) and every.periods == 3 * 600
+
+
+def test_evaluate_counts_the_filtered_periods() -> None:
+    res = evaluate("pid", "realistic-v1", [1000, 1001], max_steps=100, shield="mpc", reference=None)
+    assert res["shield_periods"] == sum(p["n_steps"] for p in res["per_seed"])
+    assert res["shield_intervention_rate"] == res["shield_interventions"] / res["shield_periods"]
