@@ -29,7 +29,17 @@ from baselines.evaluation import REFERENCE, evaluate
 from baselines.metrics import EPISODE_METRICS, strict_json
 from baselines.protocol import get_tier
 
-__all__ = ["TABLE_COLUMNS", "format_benchmark_table", "pick_fault_seed", "run_benchmark", "summarise", "tier_methods"]
+__all__ = [
+    "GAP_COLUMNS",
+    "TABLE_COLUMNS",
+    "format_benchmark_table",
+    "gap_to_bound",
+    "load_results",
+    "pick_fault_seed",
+    "run_benchmark",
+    "summarise",
+    "tier_methods",
+]
 
 #: Per-episode metrics summarised as ``_mean`` / ``_std`` across episodes.
 PER_EPISODE_SUMMARY: tuple[str, ...] = tuple(k for k in EPISODE_METRICS if k not in ("n_faults", "n_unrecovered"))
@@ -73,16 +83,59 @@ def summarise(result: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
+#: Columns added when the table holds a privileged bound (:func:`gap_to_bound`).
+GAP_COLUMNS: tuple[tuple[str, str, float, int], ...] = (
+    ("violation_gap_to_bound", "violation_gap_to_bound", 1.0, 5),
+    ("rmse_ratio_to_bound", "rmse_ratio_to_bound", 1.0, 2),
+)
+
+#: Budget of the model-based methods that are neither scripted controllers nor trained agents.
+MODEL_BASED = {"mpc": "model-based (nominal plant, datasheet ranges)"}
+
+PRIVILEGED_BUDGET = "privileged: a bound, not a method"
+
+
 def _budget(name: str) -> str:
     from baselines.policies import PRIVILEGED
 
     if name in PRIVILEGED:
-        return "privileged: a bound, not a method"
+        return PRIVILEGED_BUDGET
     if name in CONTROLLER_FACTORIES:
         return "scripted"
+    if name in MODEL_BASED:
+        return MODEL_BASED[name]
     if name in pretrained_names():
         return training_budget(name)
     return "-"
+
+
+def _is_privileged(name: str, summary: Mapping[str, Any] | None = None) -> bool:
+    from baselines.policies import PRIVILEGED
+
+    return name in PRIVILEGED or (summary is not None and summary.get("budget") == PRIVILEGED_BUDGET)
+
+
+def gap_to_bound(summary: Mapping[str, Mapping[str, Any]]) -> str | None:
+    """Add each method's distance to the table's privileged bound to ``summary`` (in place); the bound's name.
+
+    ``violation_gap_to_bound`` = the method's violation fraction minus the bound's (pooled over
+    all ticks, as ``violation_fraction``); ``rmse_ratio_to_bound`` = the method's RMS error over
+    the bound's. The bound's own row gets 0 and 1. Nothing is added without a privileged row
+    (None is returned); more than one privileged row is an error.
+    """
+    bounds = [n for n, s in summary.items() if _is_privileged(n, s)]
+    if not bounds:
+        return None
+    if len(bounds) > 1:
+        raise ValueError(f"a table holds one privileged bound, got {bounds}")
+    b = summary[bounds[0]]
+    for s in summary.values():
+        vf, rm = s.get("violation_fraction"), s.get("rmse_m")
+        ok = vf is not None and b.get("violation_fraction") is not None
+        s["violation_gap_to_bound"] = float(vf) - float(b["violation_fraction"]) if ok else math.nan  # type: ignore[index]
+        ok = rm is not None and b.get("rmse_m") not in (None, 0.0)
+        s["rmse_ratio_to_bound"] = float(rm) / float(b["rmse_m"]) if ok else math.nan  # type: ignore[index]
+    return bounds[0]
 
 
 def _cell(v: Any, scale: float, digits: int) -> str:
@@ -94,16 +147,27 @@ def _cell(v: Any, scale: float, digits: int) -> str:
 def format_benchmark_table(summary: Mapping[str, Mapping[str, Any]], tier: str, seeds: Sequence[int]) -> str:
     """Markdown table of the aggregates; headers are the JSON keys (units in brackets)."""
     steps = next(iter(summary.values())).get("max_steps", 20000) if summary else 20000
+    bound = next((n for n, s in summary.items() if _is_privileged(n, s)), None)
+    columns = TABLE_COLUMNS + (GAP_COLUMNS if bound is not None else ())
+    gap = (
+        f" `violation_gap_to_bound` = the method's violation fraction minus {bound}'s, `rmse_ratio_to_bound` = "
+        f"its RMS error over {bound}'s ({bound} is privileged: it reads the episode's true model, state and "
+        "faults; a bound, not a method)."
+        if bound is not None
+        else ""
+    )
     lines = [
         f"Tier `{tier}`, seeds {seeds[0]}-{seeds[-1]} ({len(seeds)} episodes of up to {steps} steps); "
         f"aggregates over all episodes (definitions: docs/evaluation.md); `score` = blf-ftc's RMSE / the method's, "
-        f"geometric mean over seeds.",
+        f"geometric mean over seeds.{gap}",
         "",
-        "| method | budget | " + " | ".join(h for _, h, _, _ in TABLE_COLUMNS) + " |",
-        "|---|---|" + "---|" * len(TABLE_COLUMNS),
+        "| method | budget | " + " | ".join(h for _, h, _, _ in columns) + " |",
+        "|---|---|" + "---|" * len(columns),
     ]
     for name, s in summary.items():
-        cells = [_cell(s.get(k), sc, d) for k, _, sc, d in TABLE_COLUMNS]
+        cells = [_cell(s.get(k), sc, d) for k, _, sc, d in columns]
+        if name == bound:
+            cells[len(TABLE_COLUMNS) :] = ["(bound)"] * len(GAP_COLUMNS)
         lines.append(f"| {name} | {s.get('budget', _budget(name))} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -122,6 +186,146 @@ def pick_fault_seed(
     return None
 
 
+def _read_json(path: Path, what: str) -> dict[str, Any]:
+    if not path.is_file():
+        raise FileNotFoundError(f"no {what} {path}")
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path} is not JSON ({what}): {exc}") from None
+    if not isinstance(data, Mapping):
+        raise ValueError(f"{path} is not {what}: not a JSON object")
+    return dict(data)
+
+
+def _result_groups(results: Any) -> list[tuple[str | None, list[Path]]]:
+    """``results`` as ``[(label or None, [paths])]``: a path, a list of paths, or ``{label: [paths]}``."""
+    if results is None:
+        return []
+    if isinstance(results, Mapping):
+        return [(str(k), [Path(p) for p in ([v] if isinstance(v, (str, Path)) else v)]) for k, v in results.items()]
+    if isinstance(results, (str, Path)):
+        results = [results]
+    return [(None, [Path(p)]) for p in results]
+
+
+def load_results(results: Any, tier: str, seeds: Sequence[int], max_steps: int) -> dict[str, dict[str, Any]]:
+    """Per-seed results computed earlier (``exo-gym evaluate --json`` files), one row per method, checked.
+
+    Files are grouped by their ``policy`` label (or the label given as ``{label: [paths]}``);
+    a method's files are joined by seed (e.g. seed ranges run in separate processes). Each file
+    must be an evaluation of ``tier`` at ``max_steps`` periods on the tier's env unchanged, and
+    each method's files together must hold exactly ``seeds``, each seed once; otherwise
+    ``ValueError`` names the file.
+
+    Returns:
+        ``{label: {"per_seed" (in the order of seeds), "files", "wall_clock_s", "shield",
+        "shield_interventions", "shield_periods", "controller_timing" (per file)}}``.
+    """
+    t = get_tier(tier)
+    want = [int(s) for s in seeds]
+    wanted = set(want)
+    rows: dict[str, dict[str, Any]] = {}
+    for label, paths in _result_groups(results):
+        for path in paths:
+            data = _read_json(path, "evaluation (exo-gym evaluate --json writes it)")
+            if not isinstance(data.get("per_seed"), list):
+                raise ValueError(f"{path} is not an evaluation (exo-gym evaluate --json writes it): no 'per_seed' list")
+            name = label or data.get("policy")
+            if not isinstance(name, str) or not name:
+                raise ValueError(f"{path}: no policy label; give one as NAME={path}")
+            if data.get("tier") != t.name or data.get("scenario", t.scenario) != t.scenario:
+                raise ValueError(f"{path}: an evaluation of tier {data.get('tier')!r}, the benchmark's is {t.name!r}")
+            if data.get("max_steps") != int(max_steps):
+                raise ValueError(
+                    f"{path}: episodes of {data.get('max_steps')} periods, the benchmark's are {max_steps}"
+                )
+            if data.get("env_kwargs"):
+                raise ValueError(f"{path}: run on a changed env ({data['env_kwargs']}), not the tier's")
+            missing = [k for k in ("seed", *EPISODE_METRICS) if any(k not in p for p in data["per_seed"])]
+            if missing:
+                raise ValueError(f"{path}: per-seed results without {missing}")
+            got = [int(p["seed"]) for p in data["per_seed"]]
+            if "seeds" in data and [int(x) for x in data["seeds"]] != got:
+                raise ValueError(f"{path}: its 'seeds' and its per-seed results differ")
+            outside = sorted(set(got) - wanted)
+            if outside:
+                raise ValueError(
+                    f"{path}: seeds {outside[:10]}{' ...' if len(outside) > 10 else ''} are not the benchmark's "
+                    f"seeds ({want[0]}-{want[-1]}, {len(want)} episodes)"
+                )
+            row = rows.setdefault(
+                name,
+                {"per_seed": {}, "files": [], "wall_clock_s": 0.0, "shield": data.get("shield"),
+                 "shield_interventions": 0, "shield_periods": 0, "controller_timing": [], "from": {}},
+            )  # fmt: skip
+            if row["shield"] != data.get("shield"):
+                raise ValueError(
+                    f"{path}: {name} with shield {data.get('shield')!r}, its other files with {row['shield']!r}"
+                )
+            for p in data["per_seed"]:
+                seed = int(p["seed"])
+                if seed in row["per_seed"]:
+                    raise ValueError(f"{path}: seed {seed} of {name} is also in {row['from'][seed]}")
+                row["per_seed"][seed] = p
+                row["from"][seed] = path
+            row["files"].append(str(path))
+            row["wall_clock_s"] += float(data.get("wall_clock_s") or 0.0)
+            if data.get("shield") is not None:
+                if "shield_periods" not in data:
+                    raise ValueError(f"{path}: a shielded evaluation without its counts (shield_periods); re-run it")
+                row["shield_interventions"] += int(data["shield_interventions"])
+                row["shield_periods"] += int(data["shield_periods"])
+            if data.get("controller_timing"):
+                row["controller_timing"].append({"file": str(path), **data["controller_timing"]})
+    for name, row in rows.items():
+        absent = [x for x in want if x not in row["per_seed"]]
+        if absent:
+            raise ValueError(
+                f"{name} ({', '.join(row['files'])}): no results for {len(absent)} of the benchmark's {len(want)} seeds "
+                f"({absent[:10]}{' ...' if len(absent) > 10 else ''})"
+            )
+        row["per_seed"] = [row["per_seed"][x] for x in want]
+        del row["from"]
+    return rows
+
+
+def _base_spec(label: str, shield: str | None) -> str:
+    """The policy spec that re-runs a stored method (its label, without ``+shield`` when shielded)."""
+    return label[: -len("+shield")] if shield is not None and label.endswith("+shield") else label
+
+
+def _same_episode(a: Mapping[str, Any], b: Mapping[str, Any]) -> bool:
+    """Two per-seed results equal as written to JSON (NaN as null)."""
+    return json.dumps(strict_json(a), sort_keys=True) == json.dumps(strict_json(b), sort_keys=True)
+
+
+def _stored_rerun(
+    label: str, spec: str, shield: str | None, stored: Mapping[str, Any], seed: int, common: Mapping[str, Any],
+    source: str,
+) -> dict[str, Any] | None:  # fmt: skip
+    """The record of ``seed`` for the fault figure, run again; checked against the stored per-seed result.
+
+    None when ``spec`` names no policy (e.g. an agent given by a path that is gone). A different
+    result means the stored results are not this code's: ``ValueError`` names their source.
+    """
+    from baselines.policies import policy_names
+
+    if spec not in policy_names():
+        return None
+    res = evaluate(
+        spec, **{**common, "seeds": [seed]}, name=label, reference=None, progress=False, keep_records=True,
+        shield=shield,
+    )  # fmt: skip
+    if not _same_episode(res["per_seed"][0], stored):
+        raise ValueError(
+            f"{label}: seed {seed} run again gives another episode than the stored result in {source} "
+            f"(rmse_m {res['per_seed'][0]['rmse_m']!r} against {stored['rmse_m']!r}): the stored results are not "
+            "this code's; run the method again"
+        )
+    return res["records"][0]
+
+
 def run_benchmark(
     methods: Sequence[Any] | None,
     out: str | Path,
@@ -133,15 +337,18 @@ def run_benchmark(
     batch_size: int = 128,
     log: Callable[[str], None] | None = None,
     shield: str | None = None,
+    results: Any = None,
+    add_to: str | Path | None = None,
 ) -> dict[str, Any]:
-    """Evaluate ``methods`` on ``tier`` and write the outputs into ``out``.
+    """Evaluate ``methods`` on ``tier``, add the stored rows, and write the outputs into ``out``.
 
     Args:
         methods: policy specs (names, paths, or ``(label, policy)`` pairs for any object
-            with ``predict``); None: the tier's table (:func:`tier_methods`).
+            with ``predict``); None: the tier's table (:func:`tier_methods`), or nothing new with
+            ``add_to``.
         out: output directory (created first, so an unwritable path fails at once).
         tier: protocol tier.
-        seeds: default: the tier's benchmark seeds.
+        seeds: default: the tier's benchmark seeds (with ``add_to``: they must be its seeds).
         max_steps: default: the protocol's episode length.
         progress: tqdm bars over env-steps.
         batch_size: seeds per vector env.
@@ -149,17 +356,43 @@ def run_benchmark(
         shield: a safety filter (:mod:`baselines.shield`, ``"mpc"``): each method that is
             not privileged is also evaluated inside it, as ``"<method>+shield"`` (its
             intervention rate in the summary).
+        results: rows computed earlier instead of run here: ``exo-gym evaluate --json`` files
+            (a path, a list, or ``{label: [paths]}``), checked by :func:`load_results` against
+            the benchmark's tier, seeds and episode length. Their aggregates are computed from
+            their per-seed results (the score against this benchmark's blf-ftc); the fault
+            figure's episode is run again and must equal the stored one.
+        add_to: an earlier ``benchmark.json`` (or its folder) of the same tier, seeds and
+            episode length: its rows are kept as they are (not run again but for the fault
+            figure's episode, which must reproduce).
 
     Returns:
-        ``{"summary", "table", "payload", "paths"}``.
+        ``{"summary", "table", "payload", "paths"}``; with a privileged row (``oracle``) every
+        row also holds its gap to that bound (:func:`gap_to_bound`).
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     t = get_tier(tier)
-    seed_list = [int(s) for s in (t.benchmark_seeds if seeds is None else seeds)]
     steps = t.episode_steps if max_steps is None else int(max_steps)
+    prior: dict[str, Any] | None = None
+    if add_to is not None:
+        path = Path(add_to)
+        path = path / "benchmark.json" if path.is_dir() else path
+        prior = _read_json(path, "benchmark (exo-gym benchmark writes it)")
+        if not isinstance(prior.get("summary"), Mapping) or not isinstance(prior.get("per_seed"), Mapping):
+            raise ValueError(f"{path} is not a benchmark.json (no summary and per_seed)")
+        if prior.get("tier") != t.name:
+            raise ValueError(f"{path}: a benchmark of tier {prior.get('tier')!r}, not {t.name!r}")
+        if seeds is not None and [int(x) for x in seeds] != [int(x) for x in prior["seeds"]]:
+            raise ValueError(f"{path}: a benchmark on other seeds than the ones given")
+        seeds = [int(x) for x in prior["seeds"]]
+        prior_steps = int(prior.get("protocol", {}).get("max_steps", t.episode_steps))
+        if prior_steps != steps:
+            raise ValueError(f"{path}: episodes of {prior_steps} periods, not {steps}")
+        prior["path"] = str(path)
+    seed_list = [int(s) for s in (t.benchmark_seeds if seeds is None else seeds)]
+    stored = load_results(results, t.name, seed_list, steps)
     if methods is None:
-        methods = tier_methods(t.name)
+        methods = [] if prior is not None else tier_methods(t.name)
     specs = [(m, m, None) if isinstance(m, str) else (*m, None) for m in methods]
     if shield is not None:
         from baselines.policies import PRIVILEGED
@@ -173,9 +406,11 @@ def run_benchmark(
             if not (isinstance(spec, str) and spec in PRIVILEGED) and not getattr(spec, "privileged", False)
         ]
         specs = specs + shielded
-    names = [label for label, _, _ in specs]
+    prior_names = list(prior["summary"]) if prior is not None else []
+    names = prior_names + [label for label, _, _ in specs] + list(stored)
     if len(set(names)) != len(names):
-        raise ValueError(f"method names must be unique, got {names}")
+        dup = sorted({n for n in names if names.count(n) > 1})
+        raise ValueError(f"method names must be unique: {dup} given more than once (run, stored or in --add-to)")
     common = {"tier": t.name, "seeds": seed_list, "max_steps": steps, "batch_size": batch_size}
 
     t0 = time.perf_counter()
@@ -184,23 +419,40 @@ def run_benchmark(
     probe = ExoKneeEHAVectorEnv(num_envs=1, max_episode_steps=steps, scenario=t.scenario)
     dt = float(probe.dt)
     probe.close()
-    # the reference first: its episodes give the score's denominator and the fault shown
-    reference = evaluate(REFERENCE, **common, reference=None, progress=progress, keep_records=True)
-    pick = pick_fault_seed(reference["per_seed"], dt)
-    ref_records = reference.pop("records")
-    if pick is not None:
-        ref_records = [
-            {k: v.copy() if isinstance(v, np.ndarray) else v for k, v in r.items()}
-            for r in ref_records
-            if r["seed"] == pick[0]
-        ]
-        reference["records"] = ref_records
-    keep = [] if pick is None else [pick[0]]
     summary: dict[str, dict[str, Any]] = {}
     per_seed: dict[str, list] = {}
     fault_records: dict[str, dict[str, Any]] = {}
+    # the reference first: its episodes give the score's denominator and the fault shown
+    reference: dict[str, Any] | None = None
+    if prior is not None and REFERENCE in prior["per_seed"]:
+        ref_per = list(prior["per_seed"][REFERENCE])
+        pick = pick_fault_seed(ref_per, dt)
+    else:
+        reference = evaluate(REFERENCE, **common, reference=None, progress=progress, keep_records=True)
+        ref_per = reference["per_seed"]
+        pick = pick_fault_seed(ref_per, dt)
+        ref_records = reference.pop("records")
+        if pick is not None:
+            reference["records"] = [
+                {k: v.copy() if isinstance(v, np.ndarray) else v for k, v in r.items()}
+                for r in ref_records
+                if r["seed"] == pick[0]
+            ]
+    keep = [] if pick is None else [pick[0]]
+    if prior is not None:
+        for label in prior_names:
+            summary[label] = dict(prior["summary"][label])
+            per_seed[label] = list(prior["per_seed"][label])
+            if pick is not None:
+                base = _base_spec(label, summary[label].get("shield"))
+                row = next(p for p in per_seed[label] if int(p["seed"]) == pick[0])
+                rec = _stored_rerun(label, base, summary[label].get("shield"), row, pick[0], common, prior["path"])
+                if rec is not None:
+                    fault_records[label] = rec
+                elif log is not None:
+                    log(f"{label}: not in the fault figure ({base!r} names no policy to run its episode again)")
     for label, spec, shield_name in specs:
-        if label == REFERENCE and spec == REFERENCE and shield_name is None:
+        if label == REFERENCE and spec == REFERENCE and shield_name is None and reference is not None:
             res = dict(reference)
             res.update(score=1.0, reference=REFERENCE)
         else:
@@ -208,7 +460,7 @@ def run_benchmark(
                 spec,
                 **common,
                 name=label,
-                reference=reference["per_seed"],
+                reference=ref_per,
                 progress=progress,
                 keep_records=keep,
                 shield=shield_name,
@@ -225,7 +477,53 @@ def run_benchmark(
         per_seed[label] = res["per_seed"]
         if log is not None:
             log(f"{label}: {res['wall_clock_s']:.1f} s, rmse_m {res['rmse_m']:.4g}, score {res['score']:.3g}")
+    for label, row in stored.items():
+        from baselines.metrics import aggregate
+
+        res = {
+            "policy": label,
+            "controller": label,
+            "tier": t.name,
+            "scenario": t.scenario,
+            "max_steps": steps,
+            "protocol": t.is_protocol(seed_list, steps),
+            "reference": REFERENCE,
+            "wall_clock_s": row["wall_clock_s"],
+            **aggregate(row["per_seed"], ref_per),
+            "per_seed": row["per_seed"],
+        }
+        s = summarise(res)
+        s["stored_results"] = row["files"]
+        if row["controller_timing"]:
+            s["controller_timing"] = row["controller_timing"]
+        base = _base_spec(label, row["shield"])
+        s["budget"] = _budget(label)
+        if row["shield"] is not None:
+            rate = row["shield_interventions"] / row["shield_periods"] if row["shield_periods"] else math.nan
+            s.update(shield=row["shield"], shield_intervention_rate=rate,
+                     shield_interventions=row["shield_interventions"], shield_periods=row["shield_periods"])  # fmt: skip
+            s["budget"] = f"{_budget(base)} + shield ({rate:.1%} of periods filtered)"
+        summary[label] = s
+        per_seed[label] = row["per_seed"]
+        if pick is not None:
+            p = next(p for p in row["per_seed"] if int(p["seed"]) == pick[0])
+            rec = _stored_rerun(label, base, row["shield"], p, pick[0], common, ", ".join(row["files"]))
+            if rec is not None:
+                fault_records[label] = rec
+            elif log is not None:
+                log(f"{label}: not in the fault figure ({base!r} names no policy to run its episode again)")
+        if log is not None:
+            log(f"{label}: stored ({', '.join(row['files'])}), rmse_m {res['rmse_m']:.4g}, score {res['score']:.3g}")
+    # the bound last
+    order = [n for n in summary if not _is_privileged(n, summary[n])] + [
+        n for n in summary if _is_privileged(n, summary[n])
+    ]
+    summary = {n: summary[n] for n in order}
+    per_seed = {n: per_seed[n] for n in order}
+    fault_records = {n: fault_records[n] for n in order if n in fault_records}
+    gap_to_bound(summary)
     wall = time.perf_counter() - t0
+    names = list(summary)
 
     payload = {
         "protocol": {**t.as_dict(), "seeds_used": f"{seed_list[0]}-{seed_list[-1]}", "max_steps": steps},
@@ -248,7 +546,7 @@ def run_benchmark(
     from baselines.figures import benchmark_bars, fault_small_multiples
 
     paths["bars"] = benchmark_bars(summary, per_seed, out / "benchmark_bars.png", title=f"tier {t.name}")
-    if pick is not None:
+    if pick is not None and fault_records:
         paths["fault"] = fault_small_multiples(
             fault_records, pick[1], out / "benchmark_fault.png", title=f"tier {t.name}, seed {pick[0]}"
         )

@@ -180,11 +180,17 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
     from baselines.benchmark import tier_methods
 
     # default: the tier's table, the scripted controllers and the agents trained on that tier
-    names = args.controllers if args.controllers is not None else tier_methods(tier.name)
+    # (with --add-to: only what is given)
+    default = [] if args.add_to is not None else tier_methods(tier.name)
+    names = args.controllers if args.controllers is not None else default
     _check_names(names)
     if not args.agent and any(v is not None for v in _residual_options(args).values()):
         raise ValueError("--residual-base/--scale/--decision-period/--algo need --agent PATH")
-    out = Path(args.out if args.out is not None else f"out/benchmark/{tier.name}")
+    if args.add_to is not None and args.out is None:
+        add = Path(args.add_to)
+        out = add if add.is_dir() else add.parent  # the table is rewritten where it is
+    else:
+        out = Path(args.out if args.out is not None else f"out/benchmark/{tier.name}")
     methods: list[Any] = list(names)
     if args.agent:
         from exo_gym.vector import ExoKneeEHAVectorEnv
@@ -208,10 +214,31 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
         batch_size=args.batch_size,
         log=None if args.quiet else (lambda line: print(line, file=sys.stderr)),
         shield=args.shield,
+        results=_results_option(args.results),
+        add_to=args.add_to,
     )
     print(res["table"])
     print(f"\nwrote {', '.join(p.name for p in res['paths'].values())} in {out}")
     return 0
+
+
+def _results_option(specs: Sequence[str] | None) -> dict[str, list[str]] | list[str] | None:
+    """``--results``: ``FILE`` (labelled by its policy) or ``NAME=FILE[,FILE...]``; a mapping when any is named."""
+    if not specs:
+        return None
+    named: dict[str, list[str]] = {}
+    plain: list[str] = []
+    for spec in specs:
+        name, sep, files = spec.partition("=")
+        if sep and name and files and not Path(spec).is_file():
+            named.setdefault(name, []).extend(files.split(","))
+        else:
+            plain.extend(spec.split(","))
+    if not named:
+        return plain
+    if plain:
+        raise ValueError("--results: give every file as NAME=FILE[,FILE...] or none (mixed: " + ", ".join(plain) + ")")
+    return named
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
@@ -344,6 +371,12 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--max-steps", type=int, default=None, help="episode length (default: the protocol's 20000)")
     b.add_argument("--shield", default=None, choices=("mpc",),
                    help="also run every method that is not privileged inside this safety filter, as <method>+shield")  # fmt: skip
+    b.add_argument("--results", nargs="+", default=None, metavar="[NAME=]FILE[,FILE]",
+                   help="rows computed earlier: 'exo-gym evaluate --json' files of this tier, seeds and length "
+                   "(a method's seed ranges joined by ','), added without running them again")  # fmt: skip
+    b.add_argument("--add-to", default=None, metavar="BENCHMARK",
+                   help="an earlier benchmark.json (or its folder): keep its rows, add the new ones (written there "
+                   "unless --out)")  # fmt: skip
     b.add_argument("--quiet", action="store_true", help="no progress bars")
     _agent_options(b)
     b.set_defaults(func=cmd_benchmark)

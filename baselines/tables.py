@@ -35,22 +35,48 @@ def _bench(tier: str) -> dict[str, Any]:
     return json.loads((FIGURES / "benchmark" / tier / "benchmark.json").read_text())
 
 
+def _gap_cells(s: dict[str, Any], privileged: bool) -> str:
+    if privileged:
+        return "(bound) | (bound)"
+    vg, rr = s.get("violation_gap_to_bound"), s.get("rmse_ratio_to_bound")
+    if vg is None or rr is None:
+        return "– | –"
+    return f"{vg:+.4f} | {rr:.1f}"
+
+
 def benchmark_table(tiers: list[str], bold_best: bool = True) -> str:
-    """Every method of each tier's shipped ``benchmark.json``: RMSE, CVaR-10, violation, success, termination."""
-    lines = [
-        "| tier | method | budget | RMS e [mm] | CVaR-10 RMSE [mm] | violation fraction | success rate | terminated |",
-        "|---|---|---|---|---|---|---|---|",
-    ]
-    for tier in tiers:
-        summary = _bench(tier)["summary"]
-        best = min(summary, key=lambda n: summary[n]["rmse_m"]) if bold_best else None
+    """Every method of each tier's shipped ``benchmark.json``: RMSE, CVaR-10, violation, success, termination.
+
+    With a privileged row (``oracle``) in any of the tiers, two more columns: each method's
+    violation fraction minus the bound's, and its RMS error over the bound's ("–" in a tier
+    without a bound). The best method (lowest RMS error, the bound excluded) is in bold.
+    """
+    from baselines.benchmark import PRIVILEGED_BUDGET
+
+    data = {tier: _bench(tier)["summary"] for tier in tiers}
+    with_gap = any(s.get("budget") == PRIVILEGED_BUDGET for summary in data.values() for s in summary.values())
+    head = (
+        "| tier | method | budget | RMS e [mm] | CVaR-10 RMSE [mm] | violation fraction | success rate | terminated |"
+    )
+    rule = "|---|---|---|---|---|---|---|---|"
+    if with_gap:
+        head += " violation fraction − bound's | RMS e / bound's |"
+        rule += "---|---|"
+    lines = [head, rule]
+    for tier, summary in data.items():
+        methods = [n for n in summary if summary[n].get("budget") != PRIVILEGED_BUDGET]
+        best = min(methods, key=lambda n: summary[n]["rmse_m"]) if bold_best and methods else None
         for name, s in summary.items():
             b = "**" if name == best else ""
-            lines.append(
+            privileged = s.get("budget") == PRIVILEGED_BUDGET
+            line = (
                 f"| {tier} | {b}{name}{b} | {s.get('budget', '')} | {b}{s['rmse_m'] * 1e3:.3f}{b} "
                 f"| {s['rmse_cvar10_m'] * 1e3:.3f} | {s['violation_fraction']:.4f} | {s['success_rate']:.2f} "
                 f"| {s['terminated_fraction']:.2f} |"
             )
+            if with_gap:
+                line += f" {_gap_cells(s, privileged)} |"
+            lines.append(line)
     return "\n".join(lines)
 
 
@@ -64,7 +90,7 @@ def seeds_table(tier: str) -> str:
 
 #: Block name -> the function that renders it.
 TABLES: dict[str, Callable[[], str]] = {
-    "v1-scripted": lambda: benchmark_table(["realistic-v1", "harsh-v1"]),
+    "v1-scripted": lambda: benchmark_table(["realistic-v1", "harsh-v1", "harsh-v2"]),
     "v0-tiers": lambda: benchmark_table(["realistic", "harsh"]),
     "seeds-harsh-v1": lambda: seeds_table("harsh-v1"),
     "seeds-realistic-v1": lambda: seeds_table("realistic-v1"),
