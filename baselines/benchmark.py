@@ -545,9 +545,18 @@ def run_benchmark(
 
     from baselines.figures import benchmark_bars, fault_small_multiples
 
-    paths["bars"] = benchmark_bars(summary, per_seed, out / "benchmark_bars.png", title=f"tier {t.name}")
+    shown = {n: f"{n} (privileged bound)" if _is_privileged(n, summary[n]) else n for n in names}
+    paths["bars"] = benchmark_bars(
+        {shown[n]: s for n, s in summary.items()},
+        {shown[n]: p for n, p in per_seed.items()},
+        out / "benchmark_bars.png",
+        title=f"tier {t.name}",
+    )
     if pick is not None and fault_records:
         paths["fault"] = fault_small_multiples(
-            fault_records, pick[1], out / "benchmark_fault.png", title=f"tier {t.name}, seed {pick[0]}"
+            {shown[n]: r for n, r in fault_records.items()},
+            pick[1],
+            out / "benchmark_fault.png",
+            title=f"tier {t.name}, seed {pick[0]}",
         )
     return {"summary": summary, "table": table, "payload": payload, "paths": paths}

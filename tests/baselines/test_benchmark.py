@@ -186,3 +186,23 @@ def test_a_benchmark_adds_stored_rows_and_keeps_earlier_ones(tmp_path) -> None: 
     with pytest.raises(ValueError, match="given more than once"):
         run_benchmark(["blf-ftc", "blf"], tmp_path / "d", seeds=seeds, progress=False, results=[f], **_SHORT)
     assert math.isfinite(both["summary"]["blf"]["score"])
+
+
+def test_the_benchmark_command_adds_stored_rows(tmp_path, capsys) -> None:  # noqa: ANN001
+    """exo-gym benchmark --add-to DIR --results NAME=FILE,FILE: the rows are added and the table rewritten there."""
+    a = _stored(tmp_path, "a.json", "blf", [1000])
+    b = _stored(tmp_path, "b.json", "blf", [1001])
+    out = tmp_path / "bench"
+    args = ["benchmark", "--tier", "paper", "--seeds", "1000-1001", "--max-steps", "4400", "--quiet"]
+    assert main([*args, "--controllers", "blf-ftc", "--out", str(out)]) == 0
+    assert main([*args, "--add-to", str(out), "--results", f"blf-stored={a},{b}"]) == 0  # a label of one's own
+    assert main([*args, "--add-to", str(out), "--results", f"{a},{b}"]) == 0  # labelled by the files: blf
+    data = json.loads((out / "benchmark.json").read_text())
+    assert list(data["summary"]) == ["blf-ftc", "blf-stored", "blf"]
+    assert data["summary"]["blf-stored"]["rmse_m"] == data["summary"]["blf"]["rmse_m"]
+    md = (out / "benchmark.md").read_text()
+    assert "| blf | scripted |" in md and "| blf-stored | - |" in md
+    with pytest.raises(SystemExit) as exc:  # seed 1001 missing
+        main([*args, "--add-to", str(out), "--results", str(a)])
+    assert exc.value.code == 2
+    assert "no results for 1 of the benchmark's 2 seeds" in capsys.readouterr().err
