@@ -41,7 +41,7 @@ def _gap_cells(s: dict[str, Any], privileged: bool) -> str:
     vg, rr = s.get("violation_gap_to_bound"), s.get("rmse_ratio_to_bound")
     if vg is None or rr is None:
         return "– | –"
-    return f"{vg:+.4f} | {rr:.1f}"
+    return f"{vg:+.4f} | {rr:.2f}" if rr < 10 else f"{vg:+.4f} | {rr:.1f}"
 
 
 def benchmark_table(tiers: list[str], bold_best: bool = True) -> str:
