@@ -107,7 +107,7 @@ def test_benchmark_adds_the_shielded_methods(tmp_path) -> None:  # noqa: ANN001
     res = run_benchmark(
         ["pid", "oracle"], tmp_path, tier="realistic-v1", seeds=[1000], max_steps=40, shield="mpc", progress=False
     )
-    assert list(res["summary"]) == ["pid", "oracle", "pid+shield"]  # the bound is not shielded
+    assert list(res["summary"]) == ["pid", "pid+shield", "oracle"]  # the bound is not shielded, and listed last
     shielded = res["summary"]["pid+shield"]
     assert shielded["policy"] == "pid+shield" and 0.0 <= shielded["shield_intervention_rate"] <= 1.0
     assert shielded["budget"].startswith("scripted + shield (")
