@@ -11,13 +11,15 @@ from baselines import CONTROLLERS, make_controller
 from baselines.agents import load_agent, pretrained_names
 from baselines.evaluation import evaluate, run_batch
 from baselines.metrics import episode_metrics
+from baselines.protocol import PROTOCOL_ENV_KWARGS
 from baselines.runner import run_episode
 
 SEEDS = [1000, 1001, 1002]
 
 
 def _serial(make, seeds, max_steps):
-    env = gym.make(exo_gym.ENV_ID, scenario="random", max_episode_steps=max_steps)
+    # the protocol's env arguments (exact_sines), as evaluate's vector envs get them
+    env = gym.make(exo_gym.ENV_ID, scenario="random", max_episode_steps=max_steps, **PROTOCOL_ENV_KWARGS)
     out = [{"seed": s, **episode_metrics(run_episode(make(env), env, seed=s))} for s in seeds]
     env.close()
     return out

@@ -180,6 +180,7 @@ class _EveryRow:
         self.inner.reset(n_envs)
 
 
+@pytest.mark.slow  # 52 s; test_shield's skipping test checks the same set_active path through the filter
 def test_finished_episodes_cost_nothing_and_change_nothing() -> None:
     """The batched loop asks mpc only for the envs still running; every episode's result is the same bit for bit.
 
