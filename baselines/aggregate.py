@@ -150,15 +150,12 @@ def from_evaluations(name: str, paths: Sequence[str | Path]) -> dict[str, Any]:
     """
     rows: list[dict[str, Any]] = []
     tiers, steps = set(), set()
+    from baselines.benchmark import _read_json
+
     for path in paths:
         p = Path(path)
-        if not p.is_file():
-            raise FileNotFoundError(f"no evaluation file {path}")
-        try:
-            data = json.loads(p.read_text(encoding="utf-8"))
-        except json.JSONDecodeError as exc:
-            raise ValueError(f"{p} is not JSON (exo-gym evaluate --json writes it): {exc}") from None
-        if not isinstance(data, Mapping) or "per_seed" not in data:
+        data = _read_json(p, "evaluation (exo-gym evaluate --json writes it)")
+        if "per_seed" not in data:
             raise ValueError(f"{p} is not an evaluation (exo-gym evaluate --json writes it): no 'per_seed' list")
         tiers.add(data.get("tier", data.get("scenario")))
         steps.add(data.get("max_steps"))

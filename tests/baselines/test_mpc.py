@@ -8,6 +8,8 @@ import pytest
 pytest.importorskip("casadi", reason="baselines.mpc needs casadi (pip install 'exo-gym[mpc]')")
 pytest.importorskip("daqp", reason="baselines.mpc needs daqp (pip install 'exo-gym[mpc]')")
 
+from policy_helpers import EveryRow  # noqa: E402
+
 from baselines import mpc  # noqa: E402
 from baselines.mpc import MPCController, OracleMPC, nominal_design  # noqa: E402
 from baselines.policies import PRIVILEGED, make_policy  # noqa: E402
@@ -167,19 +169,6 @@ def test_the_compiled_ekf_is_the_numpy_formulation(gate_channel) -> None:
     np.testing.assert_allclose(r["P"], P, rtol=1e-8, atol=1e-10 * np.max(np.abs(P)))
 
 
-class _EveryRow:
-    """The wrapped controller without ``set_active``: the batched loop computes every env at every period."""
-
-    def __init__(self, inner) -> None:  # noqa: ANN001
-        self.inner, self.name = inner, inner.name
-
-    def predict(self, obs, state=None, episode_start=None, deterministic=True):  # noqa: ANN001, ANN201
-        return self.inner.predict(obs, state, episode_start, deterministic)
-
-    def reset(self, n_envs=None) -> None:  # noqa: ANN001
-        self.inner.reset(n_envs)
-
-
 @pytest.mark.slow  # 52 s; test_shield's skipping test checks the same set_active path through the filter
 def test_finished_episodes_cost_nothing_and_change_nothing() -> None:
     """The batched loop asks mpc only for the envs still running; every episode's result is the same bit for bit.
@@ -198,7 +187,7 @@ def test_finished_episodes_cost_nothing_and_change_nothing() -> None:
     skip, every = MPCController(venv), MPCController(venv)
     venv.close()
     a = evaluate(skip, "harsh-v1", seeds, max_steps=1100, reference=None)
-    b = evaluate(_EveryRow(every), "harsh-v1", seeds, max_steps=1100, reference=None)
+    b = evaluate(EveryRow(every), "harsh-v1", seeds, max_steps=1100, reference=None)
     assert [p["n_steps"] for p in a["per_seed"]] == [214, 1007, 1100]
     assert a["per_seed"] == b["per_seed"]
     assert len(skip.step_times_s) == 214 + 1007 + 1100  # one controller step per env and recorded period

@@ -8,6 +8,8 @@ import pytest
 pytest.importorskip("casadi", reason="baselines.shield needs casadi (pip install 'exo-gym[mpc]')")
 pytest.importorskip("daqp", reason="baselines.shield needs daqp (pip install 'exo-gym[mpc]')")
 
+from policy_helpers import EveryRow  # noqa: E402
+
 from baselines.controllers import make_controller  # noqa: E402
 from baselines.evaluation import evaluate  # noqa: E402
 from baselines.shield import SafetyFilter, make_shield  # noqa: E402
@@ -122,23 +124,13 @@ def test_the_filter_skips_finished_episodes_bit_for_bit() -> None:
     """
     from exo_gym.vector import ExoKneeEHAVectorEnv
 
-    class _EveryRow:
-        def __init__(self, inner) -> None:  # noqa: ANN001
-            self.inner, self.name = inner, inner.name
-
-        def predict(self, obs, state=None, episode_start=None, deterministic=True):  # noqa: ANN001, ANN201
-            return self.inner.predict(obs, state, episode_start, deterministic)
-
-        def reset(self, n_envs=None) -> None:  # noqa: ANN001
-            self.inner.reset(n_envs)
-
     venv = ExoKneeEHAVectorEnv(num_envs=1, scenario="harsh-v1")
     skip = SafetyFilter(venv, make_controller("pid", venv))
     every = SafetyFilter(venv, make_controller("pid", venv))
     venv.close()
     seeds = [1000, 1001, 1002]
     a = evaluate(skip, "harsh-v1", seeds, max_steps=600, reference=None)
-    b = evaluate(_EveryRow(every), "harsh-v1", seeds, max_steps=600, reference=None)
+    b = evaluate(EveryRow(every), "harsh-v1", seeds, max_steps=600, reference=None)
     assert a["per_seed"] == b["per_seed"]
     n = [p["n_steps"] for p in a["per_seed"]]
     assert len(set(n)) > 1, n  # the episodes end at different periods (else the test shows nothing)

@@ -21,28 +21,9 @@ from exo_gym.signals import (
 )
 
 
-@nb.njit(cache=True)
-def _worst_error(row, dt, nsub, periods, reseed):  # pragma: no cover - compiled
+def _worst_error(row, dt, nsub, periods, reseed):
     """Max |rotated - sin| over every stage time of ``periods`` periods, as integrate_period schedules them."""
-    ph = np.zeros((N_SINES, 4))
-    step = 0.5 * dt / nsub
-    worst = 0.0
-    for k in range(periods):
-        t0 = k * dt
-        if k % reseed == 0:
-            phasor_seed(row, t0, step, ph)
-        for m in range(2 * nsub + 1):
-            if m > 0:
-                phasor_advance(row, ph)
-            t = t0 + m * step
-            exact = row[0]
-            for q in range(N_SINES):
-                a = row[1 + 3 * q]
-                if a != 0.0:
-                    exact += a * math.sin(row[2 + 3 * q] * t + row[3 + 3 * q])
-            worst = max(worst, abs(phasor_value(row, ph, 0.0) - exact))
-        # the period's last stage time is the next period's first: the record carries over
-    return worst
+    return _worst_regridded_error(row, dt, np.full(periods, nsub), reseed)
 
 
 def _row(rng: np.random.Generator) -> np.ndarray:
@@ -97,10 +78,11 @@ def test_zero_amplitude_terms_are_skipped_like_sin():
 
 @nb.njit(cache=True)
 def _worst_regridded_error(row, dt, substeps, reseed):  # pragma: no cover - compiled
-    """:func:`_worst_error` with each period's own substep count, as the chain's orifice law picks them.
+    """Max |rotated - sin| over every stage time, period k taking ``substeps[k]`` RK4 substeps.
 
-    ``substeps[k]`` is period k's count; a period whose count differs from the previous one's
-    re-grids the rotation (phasor_restep), as ``plant.integrate_period_chain`` does.
+    A period whose count differs from the previous one's re-grids the rotation (phasor_restep),
+    as ``plant.integrate_period_chain`` does; the period's last stage time is the next period's
+    first, so the record carries over.
     """
     ph = np.zeros((N_SINES, 4))
     worst = 0.0
