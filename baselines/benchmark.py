@@ -335,6 +335,7 @@ def run_benchmark(
     max_steps: int | None = None,
     progress: bool = True,
     batch_size: int = 128,
+    workers: int = 1,
     log: Callable[[str], None] | None = None,
     shield: str | None = None,
     results: Any = None,
@@ -352,6 +353,7 @@ def run_benchmark(
         max_steps: default: the protocol's episode length.
         progress: tqdm bars over env-steps.
         batch_size: seeds per vector env.
+        workers: processes each method's seeds run in (:func:`baselines.evaluation.evaluate`).
         log: called with one line per finished method (e.g. ``print``).
         shield: a safety filter (:mod:`baselines.shield`, ``"mpc"``): each method that is
             not privileged is also evaluated inside it, as ``"<method>+shield"`` (its
@@ -411,7 +413,7 @@ def run_benchmark(
     if len(set(names)) != len(names):
         dup = sorted({n for n in names if names.count(n) > 1})
         raise ValueError(f"method names must be unique: {dup} given more than once (run, stored or in --add-to)")
-    common = {"tier": t.name, "seeds": seed_list, "max_steps": steps, "batch_size": batch_size}
+    common = {"tier": t.name, "seeds": seed_list, "max_steps": steps, "batch_size": batch_size, "workers": workers}
 
     t0 = time.perf_counter()
     from exo_gym.vector import ExoKneeEHAVectorEnv

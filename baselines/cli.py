@@ -153,6 +153,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         progress=not args.quiet,
         batch_size=args.batch_size,
         shield=args.shield,
+        workers=args.workers,
         **_residual_options(args),
     )
     if args.json:
@@ -212,6 +213,7 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
         max_steps=args.max_steps,
         progress=not args.quiet,
         batch_size=args.batch_size,
+        workers=args.workers,
         log=None if args.quiet else (lambda line: print(line, file=sys.stderr)),
         shield=args.shield,
         results=_results_option(args.results),
@@ -323,6 +325,13 @@ def _agent_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--decision-period", type=int, default=None, help="control ticks per agent decision")
     p.add_argument("--algo", default=None, help="SB3 algorithm of the zip (default: read from the zip)")
     p.add_argument("--batch-size", type=int, default=128, help="seeds per vector env (default 128)")
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        help="processes to run the seeds in (default 1); the same results, for policies that cost far more "
+        "than the env (mpc, oracle, --shield)",
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:

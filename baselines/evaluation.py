@@ -22,6 +22,7 @@ same seeds (bit for bit for the scripted controllers).
 from __future__ import annotations
 
 import contextlib
+import math
 import sys
 import time
 import warnings
@@ -254,6 +255,7 @@ def evaluate(
     keep_records: bool | Iterable[int] = False,
     torch_threads: int | None = 1,
     shield: str | None = None,
+    workers: int = 1,
 ) -> dict[str, Any]:
     """Evaluate ``policy`` on ``seeds`` of ``tier``: aggregates and per-seed metrics.
 
@@ -284,6 +286,13 @@ def evaluate(
             result then also holds ``shield``, ``shield_intervention_rate`` and its counts
             ``shield_interventions`` / ``shield_periods`` (the control periods of the recorded
             episodes: one per env-step up to each episode's end).
+        workers: processes to run the seeds in (default 1: this process). With ``n > 1`` the
+            seeds are dealt round-robin to ``n`` fresh processes (``spawn``), each building the
+            policy (a spec that pickles: a name, a path, or a picklable object) and its own
+            vector envs; the per-seed results are the same as in one process, bit for bit, in
+            the order of ``seeds``. Worth it where the policy costs far more than the env
+            (``mpc``, ``oracle``, ``shield``: a Python loop over the envs); each process costs
+            a few seconds to start.
 
     Returns:
         ``{"policy", "tier", "scenario", "seeds", "max_steps", "protocol", "reference",
@@ -314,54 +323,28 @@ def evaluate(
         if shield not in SHIELDS:
             raise ValueError(f"unknown shield {shield!r}; valid choices are {sorted(SHIELDS)}")
     t0 = time.perf_counter()
-    chunks = _chunks(seed_list, int(batch_size))
-    builder = _make_vec(t.scenario, len(chunks[0]), int(steps), env_kwargs)
-    try:
-        pol, label = make_policy(
-            policy, builder, residual_base=residual_base, scale=scale, decision_period=decision_period, algo=algo
-        )
-    except BaseException:
-        builder.close()
-        raise
-    if shield is not None:
-        from baselines.shield import make_shield
-
-        if getattr(pol, "privileged", False):
-            builder.close()
-            raise ValueError(f"shield {shield!r}: the policy {label!r} is privileged (a bound); shield a method")
-        pol = make_shield(shield, pol, builder)
-        label = f"{label}+shield"
-    label = name or label
+    run = {
+        "policy": policy, "scenario": t.scenario, "steps": int(steps), "batch_size": int(batch_size),
+        "env_kwargs": env_kwargs, "keep": keep, "torch_threads": torch_threads, "shield": shield,
+        "options": {"residual_base": residual_base, "scale": scale, "decision_period": decision_period, "algo": algo},
+    }  # fmt: skip
+    n_workers = _check_workers(workers, len(seed_list))
     bar = None
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=len(seed_list) * int(steps), desc=label, unit="step", unit_scale=True, mininterval=0.5)
-    per_seed: list[dict[str, Any]] = []
-    records: list[dict[str, Any]] = []
+        bar = tqdm(total=len(seed_list) * int(steps), unit="step", unit_scale=True, mininterval=0.5)
     try:
-        with _torch_threads(torch_threads):
-            for i, chunk in enumerate(chunks):
-                venv = builder if i == 0 else None
-                recs = run_batch(
-                    pol,
-                    chunk,
-                    scenario=t.scenario,
-                    max_steps=int(steps),
-                    env_kwargs=env_kwargs,
-                    progress=bar,
-                    venv=venv,
-                )
-                per_seed += [{"seed": r["seed"], **episode_metrics(r)} for r in recs]
-                if keep is True:
-                    records += recs
-                elif keep:
-                    records += [_copy_record(r) for r in recs if r["seed"] in keep]
+        if n_workers == 1:
+            part = _run_seeds(run, seed_list, bar)
+        else:
+            part = _run_in_processes(run, seed_list, n_workers, bar)
     finally:
-        builder.close()
         if bar is not None:
             bar.total = bar.n
             bar.close()
+    label = name or part["label"]
+    per_seed, records = part["per_seed"], part["records"]
     wall = time.perf_counter() - t0
     ref_per: Sequence[Mapping[str, Any]] | None = None
     ref_name = None
@@ -396,32 +379,177 @@ def evaluate(
     }
     if shield is not None:
         out["shield"] = shield
-        out["shield_intervention_rate"] = pol.intervention_rate
-        out["shield_interventions"] = int(pol.interventions)
-        out["shield_periods"] = int(pol.periods)
-    timing = _controller_timing(pol)
+        out["shield_intervention_rate"] = part["interventions"] / part["periods"] if part["periods"] else math.nan
+        out["shield_interventions"] = int(part["interventions"])
+        out["shield_periods"] = int(part["periods"])
+    timing = _controller_timing(part["timing"])
     if timing:
         out["controller_timing"] = timing
     if keep:
         out["records"] = records
+    if n_workers > 1:
+        out["workers"] = n_workers
     return out
 
 
-def _controller_timing(policy: Any) -> dict[str, Any]:
-    """Median, p99 and mean of a controller's recorded solve and step times [us] (``mpc``, ``oracle``, the filter).
+def _timing_of(policy: Any) -> dict[str, Any]:
+    """A controller's recorded times, where it keeps them (``mpc``, ``oracle``, the filter).
 
-    Read from ``solve_times_s`` (one QP solve each) and ``step_times_s`` (the controller's
-    whole work for one env and period) where the policy keeps them; empty otherwise.
+    ``solve_times_s`` (one QP solve each), ``step_times_s`` (its whole work for one env and
+    period) and ``estimator_resets``.
     """
     out: dict[str, Any] = {}
-    for key, name in (("solve_times_s", "solve"), ("step_times_s", "step")):
+    for key in ("solve_times_s", "step_times_s"):
         times = getattr(policy, key, None)
-        if isinstance(times, list) and times:
+        if isinstance(times, list):
+            out[key] = list(times)
+    if hasattr(policy, "estimator_resets"):
+        out["estimator_resets"] = int(policy.estimator_resets)
+    return out
+
+
+def _merge_timing(parts: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """The recorded times of several processes' runs of one policy, as one."""
+    out: dict[str, Any] = {}
+    for part in parts:
+        for key, value in part.items():
+            out[key] = out.get(key, 0 if key == "estimator_resets" else []) + value
+    return out
+
+
+def _controller_timing(timing: Mapping[str, Any]) -> dict[str, Any]:
+    """Median, p99 and mean [us] of recorded solve and step times (:func:`_timing_of`); empty without any."""
+    out: dict[str, Any] = {}
+    for key, name in (("solve_times_s", "solve"), ("step_times_s", "step")):
+        times = timing.get(key)
+        if times:
             us = np.asarray(times) * 1e6
             out[f"{name}_us_median"] = float(np.median(us))
             out[f"{name}_us_p99"] = float(np.percentile(us, 99))
             out[f"{name}_us_mean"] = float(us.mean())
             out["n_solves" if name == "solve" else "n_controller_steps"] = int(us.size)
-    if out and hasattr(policy, "estimator_resets"):
-        out["estimator_resets"] = int(policy.estimator_resets)
+    if out and "estimator_resets" in timing:
+        out["estimator_resets"] = int(timing["estimator_resets"])
     return out
+
+
+def _check_workers(workers: Any, n_seeds: int) -> int:
+    """``workers`` checked (a positive integer), and capped at the number of seeds."""
+    if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
+        raise ValueError(f"workers must be a positive integer, got workers={workers!r}")
+    return min(int(workers), n_seeds)
+
+
+def _run_seeds(run: Mapping[str, Any], seeds: Sequence[int], bar: Any) -> dict[str, Any]:
+    """Build the policy of ``run`` (:func:`evaluate`'s arguments) and run ``seeds`` in batches, in this process."""
+    chunks = _chunks(seeds, run["batch_size"])
+    builder = _make_vec(run["scenario"], len(chunks[0]), run["steps"], run["env_kwargs"])
+    try:
+        pol, label = make_policy(run["policy"], builder, **run["options"])
+    except BaseException:
+        builder.close()
+        raise
+    shield = run["shield"]
+    if shield is not None:
+        from baselines.shield import make_shield
+
+        if getattr(pol, "privileged", False):
+            builder.close()
+            raise ValueError(f"shield {shield!r}: the policy {label!r} is privileged (a bound); shield a method")
+        pol = make_shield(shield, pol, builder)
+        label = f"{label}+shield"
+    if bar is not None and hasattr(bar, "set_description"):
+        bar.set_description(label)
+    keep = run["keep"]
+    per_seed: list[dict[str, Any]] = []
+    records: list[dict[str, Any]] = []
+    try:
+        with _torch_threads(run["torch_threads"]):
+            for i, chunk in enumerate(chunks):
+                recs = run_batch(
+                    pol,
+                    chunk,
+                    scenario=run["scenario"],
+                    max_steps=run["steps"],
+                    env_kwargs=run["env_kwargs"],
+                    progress=bar,
+                    venv=builder if i == 0 else None,
+                )
+                per_seed += [{"seed": r["seed"], **episode_metrics(r)} for r in recs]
+                if keep is True:
+                    records += recs
+                elif keep:
+                    records += [_copy_record(r) for r in recs if r["seed"] in keep]
+    finally:
+        builder.close()
+    return {
+        "label": label,
+        "per_seed": per_seed,
+        "records": records,
+        "interventions": int(getattr(pol, "interventions", 0)),
+        "periods": int(getattr(pol, "periods", 0)),
+        "timing": _timing_of(pol),
+    }
+
+
+class _QueueProgress:
+    """A worker's progress bar: env-step counts put on the parent's queue."""
+
+    def __init__(self, queue: Any) -> None:
+        self.queue = queue
+
+    def update(self, n: int) -> None:
+        self.queue.put(int(n))
+
+
+def _worker(run: Mapping[str, Any], seeds: Sequence[int], queue: Any) -> dict[str, Any]:
+    """One worker process's share (:func:`_run_in_processes`); its records copied out of the batch buffers."""
+    part = _run_seeds(run, seeds, None if queue is None else _QueueProgress(queue))
+    part["records"] = [_copy_record(r) for r in part["records"]]
+    return part
+
+
+def _run_in_processes(run: Mapping[str, Any], seeds: Sequence[int], n_workers: int, bar: Any) -> dict[str, Any]:
+    """:func:`_run_seeds` with the seeds dealt round-robin to ``n_workers`` spawned processes; results in seed order."""
+    import multiprocessing as mp
+    import pickle
+    import queue as queue_mod
+    from concurrent.futures import ProcessPoolExecutor, wait
+
+    try:
+        pickle.dumps(run["policy"])
+    except Exception as exc:
+        raise ValueError(
+            f"workers={n_workers} sends the policy to other processes, and {_label(run['policy'])!r} cannot be "
+            f"pickled ({type(exc).__name__}: {exc}); give it by name or path, or use workers=1"
+        ) from None
+    ctx = mp.get_context("spawn")
+    shares = [list(range(w, len(seeds), n_workers)) for w in range(n_workers)]
+    with ctx.Manager() as manager, ProcessPoolExecutor(n_workers, mp_context=ctx) as pool:
+        q = manager.Queue() if bar is not None else None
+        futures = [pool.submit(_worker, run, [seeds[i] for i in share], q) for share in shares]
+        pending = set(futures)
+        while pending:
+            _, pending = wait(pending, timeout=0.5)
+            while q is not None:
+                try:
+                    bar.update(q.get_nowait())
+                except queue_mod.Empty:
+                    break
+        parts = [f.result() for f in futures]
+    per_seed: list[Any] = [None] * len(seeds)
+    for share, part in zip(shares, parts, strict=True):
+        for i, row in zip(share, part["per_seed"], strict=True):
+            per_seed[i] = row
+    order = {s: k for k, s in enumerate(seeds)}
+    records = sorted((r for part in parts for r in part["records"]), key=lambda r: order[r["seed"]])
+    if bar is not None:
+        bar.set_description(parts[0]["label"])
+    return {
+        "label": parts[0]["label"],
+        "per_seed": per_seed,
+        "records": records,
+        "interventions": sum(p["interventions"] for p in parts),
+        "periods": sum(p["periods"] for p in parts),
+        "timing": _merge_timing([p["timing"] for p in parts]),
+    }

@@ -194,3 +194,30 @@ def test_the_protocol_steps_with_the_published_arithmetic_and_reproduces_a_publi
     assert got["rmse_m"] == want["rmse_m"] and got["u_cmd_tv"] == want["u_cmd_tv"]
     fast = evaluate("blf-chain", "realistic-v1", [1095], reference=None, env_kwargs={"exact_sines": False})
     assert fast["per_seed"][0]["rmse_m"] != want["rmse_m"]
+
+
+def test_worker_processes_give_the_same_results_in_seed_order():
+    seeds = [1003, 1000, 1004, 1001, 1002]  # dealt round-robin to two processes, results in this order
+    one = evaluate("blf-ftc", "random", seeds, max_steps=400, reference=None, keep_records=[1004])
+    two = evaluate("blf-ftc", "random", seeds, max_steps=400, reference=None, keep_records=[1004], workers=2)
+    assert two["workers"] == 2 and "workers" not in one
+    assert [p["seed"] for p in two["per_seed"]] == seeds
+    assert two["per_seed"] == one["per_seed"]
+    assert two["rmse_m"] == one["rmse_m"]
+    (a,), (b,) = one["records"], two["records"]
+    assert a.keys() == b.keys() and all(np.array_equal(a[k], b[k], equal_nan=True) for k in a)
+
+
+def test_workers_are_checked():
+    for bad in (0, -1, 1.5, True, "2"):
+        with pytest.raises(ValueError, match="workers must be a positive integer"):
+            evaluate("pid", "random", [1000], max_steps=5, reference=None, workers=bad)
+
+    class Local:  # a class defined in a function does not pickle
+        def predict(self, obs, **_):
+            return np.zeros((obs.shape[0], 1)), None
+
+    with pytest.raises(ValueError, match="cannot be pickled"):
+        evaluate(Local(), "random", [1000, 1001], max_steps=5, reference=None, workers=2)
+    # one seed: one process, whatever the policy
+    assert "workers" not in evaluate(Local(), "random", [1000], max_steps=5, reference=None, workers=2)

@@ -141,3 +141,14 @@ def test_evaluate_counts_the_filtered_periods() -> None:
     res = evaluate("pid", "realistic-v1", [1000, 1001], max_steps=100, shield="mpc", reference=None)
     assert res["shield_periods"] == sum(p["n_steps"] for p in res["per_seed"])
     assert res["shield_intervention_rate"] == res["shield_interventions"] / res["shield_periods"]
+
+
+def test_the_filter_in_worker_processes_counts_every_process() -> None:
+    seeds = [1000, 1001, 1002]
+    one = evaluate("pid", "realistic-v1", seeds, max_steps=100, shield="mpc", reference=None)
+    two = evaluate("pid", "realistic-v1", seeds, max_steps=100, shield="mpc", reference=None, workers=2)
+    assert two["per_seed"] == one["per_seed"]
+    for key in ("shield_interventions", "shield_periods", "shield_intervention_rate"):
+        assert two[key] == one[key], key
+    assert two["controller_timing"]["n_controller_steps"] == one["controller_timing"]["n_controller_steps"] == 300
+    assert two["controller_timing"]["n_solves"] == one["controller_timing"]["n_solves"]
