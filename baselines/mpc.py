@@ -144,7 +144,17 @@ def _daqp(
     tic = time.perf_counter()
     sol, _, flag, _ = daqp.solve(H, f, A, bu, bl, sense, primal_start=start)
     times.append(time.perf_counter() - tic)
-    return start if flag < 1 or not np.all(np.isfinite(sol)) else sol
+    return start if flag < 1 or not _all_finite(sol) else sol
+
+
+def _all_finite(x: np.ndarray) -> bool:
+    """``np.all(np.isfinite(x))``, cheaper where it holds: a finite sum has only finite terms."""
+    return math.isfinite(x.sum()) or bool(np.isfinite(x).all())
+
+
+def _clip_unit(x: np.ndarray) -> np.ndarray:
+    """``np.clip(x, -1, 1)`` of a finite array, without clip's Python wrapper."""
+    return np.minimum(np.maximum(x, -1.0), 1.0)
 
 
 #: C compiler flags of the compiled functions: -O2 without fast-math (IEEE arithmetic in the
@@ -631,7 +641,7 @@ class MPCController(BatchController):
             qp = self._qp[id(fn)] = fn.qp(n, self.u_max, self._weights, self._rows)
         H, f, At, bu, bl, start = qp(z0, a_bar, t0, p, si[4:7], r["u_last"])
         sol = _daqp(H.T, f, At.T, bu, bl, self._sense, start, self.solve_times_s)
-        a = np.clip(np.asarray(sol[:n]), -1.0, 1.0)
+        a = _clip_unit(sol[:n])
         r["a"] = a
         return float(a[0])
 
@@ -641,7 +651,7 @@ class MPCController(BatchController):
             self._begin(r, si)
         else:
             self._ekf(r, si)
-            if not (np.all(np.isfinite(r["z"])) and np.all(np.isfinite(r["P"]))):
+            if not (_all_finite(r["z"]) and _all_finite(r["P"])):
                 # the estimate diverged (the nominal model far from the episode's plant): start the
                 # filter again from this period's measurement, keeping the plan; counted
                 a_prev, u_prev, k = r["a"], r["u_last"], r["k"]

@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from baselines._base import _finite
-from baselines.mpc import MPCController, solve_soft_band_qp
+from baselines.mpc import MPCController, _clip_unit, solve_soft_band_qp
 
 __all__ = ["SHIELDS", "SafetyFilter", "make_shield"]
 
@@ -146,7 +146,7 @@ class SafetyFilter(MPCController):
         # no certificate computed (daqp finds no solution): the shifted plan, i.e. the policy's action
         sol = solve_soft_band_qp(H, f, Gs[self._rows], e0[self._rows], self.margin, a_bar, self.solve_times_s)
         self.periods += 1
-        plan = np.clip(np.asarray(sol[:n]), -1.0, 1.0)
+        plan = _clip_unit(sol[:n])
         if abs(plan[0] - a_model) <= self.tol:
             plan[0] = a_model
             r["a"], r["u_last"] = plan, a_model
