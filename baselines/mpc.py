@@ -717,13 +717,15 @@ class OracleMPC(MPCController):
 
     def _step_env(self, i: int, si: np.ndarray, first: bool) -> float:
         r = self._rows_state[i]
-        if first or not r:
-            r.update(a=np.zeros(self.horizon), u_last=0.0)
         b = self._env._engine.b
-        d = int(b.act[i]["input_delay_steps"]) if self.chain else 0
-        fn = _functions(self.config, self.chain, d, self.v1)
+        if first or not r:
+            d = int(b.act[i]["input_delay_steps"]) if self.chain else 0
+            r.update(a=np.zeros(self.horizon), u_last=0.0, fn=_functions(self.config, self.chain, d, self.v1))
+            r["p"] = r["fn"].model.params_from_env(self._env, i)
+        fn = r["fn"]
         k = int(b.k[i])
-        p = fn.model.params_from_env(self._env, i)
+        # the episode's draw read once at its start; the leakage draws and fault values every period
+        p = fn.model.params_from_env(self._env, i, episode=r["p"])
         x0 = fn.model.state_from_env(self._env, i)
         z0 = np.concatenate([np.asarray(x0) / fn.sx, [p[fn.i_force] / 10.0, p[fn.i_h], p[fn.i_delta] / 10.0]])
         width = p[self._i_db] * self.u_max

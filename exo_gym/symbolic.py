@@ -373,6 +373,11 @@ class SymbolicModel:
             self.state_names += ["reflex"]
         self.param_names = param_names()
         self.nx, self.nu, self.ny, self.n_p = len(self.state_names), 1, 4, len(self.param_names)
+        #: the entries params_from_env reads again every period: the leakage draws, then the fault values
+        self._per_period = np.array(
+            [self.param_names.index(n) for n in ("rand.li", "rand.le1", "rand.le2", "fault.h", "fault.delta",
+                                                 "fault.extra_cli", "fault.stuck")]
+        )  # fmt: skip
         self.x_sym = ca.SX.sym("x", self.nx)
         self.u_sym = ca.SX.sym("u", 1)
         self.t_sym = ca.SX.sym("t", 1)
@@ -638,12 +643,20 @@ class SymbolicModel:
             delta,
         )  # fmt: skip
 
-    def params_from_env(self, env: Any, i: int = 0, *, k: int | None = None) -> np.ndarray:
+    def params_from_env(
+        self, env: Any, i: int = 0, *, k: int | None = None, episode: np.ndarray | None = None
+    ) -> np.ndarray:
         """Privileged: the true parameters of env ``i``'s episode for the period ``k`` (default: the current one).
 
         Reads the engine's records (``env.unwrapped._engine.b``): the drawn plant, chain,
         limb and signals, the period's leakage draws and fault values (h, delta, leakage
         growth, stuck valve), as the kernel's ``_step_row`` computes them.
+
+        ``episode``: an earlier result of this call for the same env and episode. Only the
+        entries that change from period to period (the leakage draws and the fault values)
+        are then read again, into a copy of it; the rest of an episode's draw is fixed at its
+        reset. The result is the same as without it, at a fraction of the cost (the records'
+        fields are not walked again).
         """
         eng = getattr(env, "unwrapped", env)._engine
         b, c = eng.b, eng.cfg[0]
@@ -654,7 +667,13 @@ class SymbolicModel:
             extra, stuck = 0.0, False
         base = STEP_STREAM + 3 * k
         rand = tuple(float(_uniform(b.keys[i], np.int64(base + j))) for j in range(3))
-        return self._fill(b.plant[i], b.act[i], b.limb[i], b.sig[i], h, d, extra, stuck, rand)
+        if episode is None:
+            return self._fill(b.plant[i], b.act[i], b.limb[i], b.sig[i], h, d, extra, stuck, rand)
+        p = np.array(episode, dtype=float)
+        if p.shape != (self.n_p,):
+            raise ValueError(f"episode must be a parameter vector of shape ({self.n_p},), got shape {p.shape}")
+        p[self._per_period] = (*rand, h, d, extra, float(stuck))
+        return p
 
     def state_from_env(self, env: Any, i: int = 0) -> np.ndarray:
         """Privileged: env ``i``'s true state in this model's layout (spool, command buffer, reflex included).

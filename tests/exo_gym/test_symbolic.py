@@ -272,3 +272,26 @@ def test_v1_model_refuses_what_it_does_not_model() -> None:
         m.nominal_params(ActuationParams(valve_natural_frequency_rad_s=600.0, valve_damping_ratio=0.7))
     with pytest.raises(ValueError, match="n_substeps"):
         m.period(0)
+
+
+@pytest.mark.parametrize("scenario", ["random", "harsh", "harsh-v2"])
+def test_params_from_env_refreshes_only_the_period_entries(scenario: str) -> None:
+    """The episode's vector read once, then per period only the draws and faults: equal to a full read every period."""
+    env = ExoKneeEHAEnv(scenario)
+    m = SymbolicModel(env.config, chain=scenario != "random", v1=scenario.endswith("-v2"))
+    rng = np.random.default_rng(0)
+    changed = 0
+    for seed in (1000, 1006, 1044):
+        env.reset(seed=seed)
+        first = m.params_from_env(env)
+        for _ in range(400):
+            full = m.params_from_env(env)
+            fast = m.params_from_env(env, episode=first)
+            assert np.array_equal(fast, full)
+            changed += not np.array_equal(full, first)
+            _, _, term, trunc, _ = env.step(rng.uniform(-1.0, 1.0, 1).astype(np.float32))
+            if term or trunc:
+                break
+    assert changed > 0  # the leakage draws change every period
+    with pytest.raises(ValueError, match="episode must be a parameter vector"):
+        m.params_from_env(env, episode=first[:-1])
