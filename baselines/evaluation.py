@@ -287,10 +287,10 @@ def evaluate(
             ``shield_interventions`` / ``shield_periods`` (the control periods of the recorded
             episodes: one per env-step up to each episode's end).
         workers: processes to run the seeds in (default 1: this process). With ``n > 1`` the
-            seeds are dealt round-robin to ``n`` fresh processes (``spawn``), each building the
-            policy (a spec that pickles: a name, a path, or a picklable object) and its own
-            vector envs; the per-seed results are the same as in one process, bit for bit, in
-            the order of ``seeds``. Worth it where the policy costs far more than the env
+            seeds are cut into shares of a few seeds that ``n`` fresh processes (``spawn``) take
+            as they become free, each share building the policy (a spec that pickles: a name, a
+            path, or a picklable object) and its own vector env; the per-seed results are the
+            same as in one process, bit for bit, in the order of ``seeds``. Worth it where the policy costs far more than the env
             (``mpc``, ``oracle``, ``shield``: a Python loop over the envs); each process costs
             a few seconds to start.
 
@@ -509,8 +509,16 @@ def _worker(run: Mapping[str, Any], seeds: Sequence[int], queue: Any) -> dict[st
     return part
 
 
+#: Shares of the seeds per worker process (:func:`_run_in_processes`).
+_SHARES_PER_WORKER = 8
+
+
 def _run_in_processes(run: Mapping[str, Any], seeds: Sequence[int], n_workers: int, bar: Any) -> dict[str, Any]:
-    """:func:`_run_seeds` with the seeds dealt round-robin to ``n_workers`` spawned processes; results in seed order."""
+    """:func:`_run_seeds` on shares of the seeds in ``n_workers`` spawned processes; results in seed order.
+
+    The seeds are cut into about ``8 * n_workers`` consecutive shares, each run (policy built,
+    vector env, batches) by the next free process.
+    """
     import multiprocessing as mp
     import pickle
     import queue as queue_mod
@@ -524,7 +532,10 @@ def _run_in_processes(run: Mapping[str, Any], seeds: Sequence[int], n_workers: i
             f"pickled ({type(exc).__name__}: {exc}); give it by name or path, or use workers=1"
         ) from None
     ctx = mp.get_context("spawn")
-    shares = [list(range(w, len(seeds), n_workers)) for w in range(n_workers)]
+    # shares of a few seeds each, taken by whichever process is free: episodes that end early
+    # (terminations) make equal shares unequal work
+    size = max(1, -(-len(seeds) // (_SHARES_PER_WORKER * n_workers)))
+    shares = [list(range(i, min(i + size, len(seeds)))) for i in range(0, len(seeds), size)]
     with ctx.Manager() as manager, ProcessPoolExecutor(n_workers, mp_context=ctx) as pool:
         q = manager.Queue() if bar is not None else None
         futures = [pool.submit(_worker, run, [seeds[i] for i in share], q) for share in shares]

@@ -197,7 +197,7 @@ def test_the_protocol_steps_with_the_published_arithmetic_and_reproduces_a_publi
 
 
 def test_worker_processes_give_the_same_results_in_seed_order():
-    seeds = [1003, 1000, 1004, 1001, 1002]  # dealt round-robin to two processes, results in this order
+    seeds = [1003, 1000, 1004, 1001, 1002]  # shares of one seed for two processes; results in this order
     one = evaluate("blf-ftc", "random", seeds, max_steps=400, reference=None, keep_records=[1004])
     two = evaluate("blf-ftc", "random", seeds, max_steps=400, reference=None, keep_records=[1004], workers=2)
     assert two["workers"] == 2 and "workers" not in one
