@@ -667,7 +667,7 @@ class MPCController(BatchController):
         """The dead-band inverse: the command moved out by the band's width (over the effectiveness h)."""
         if width <= 0.0 or a == 0.0:
             return a
-        return float(np.clip(a + math.copysign(width / (max(h, 0.2) * self.u_max), a), -1.0, 1.0))
+        return min(max(float(a + math.copysign(width / (max(h, 0.2) * self.u_max), a)), -1.0), 1.0)  # np.clip's result
 
     def _run(self, obs: np.ndarray, reset: np.ndarray) -> None:
         si_all = obs.astype(np.float64) * self._scale + self._shift
