@@ -510,13 +510,13 @@ def _worker(run: Mapping[str, Any], seeds: Sequence[int], queue: Any) -> dict[st
 
 
 #: Shares of the seeds per worker process (:func:`_run_in_processes`).
-_SHARES_PER_WORKER = 8
+_SHARES_PER_WORKER = 25
 
 
 def _run_in_processes(run: Mapping[str, Any], seeds: Sequence[int], n_workers: int, bar: Any) -> dict[str, Any]:
     """:func:`_run_seeds` on shares of the seeds in ``n_workers`` spawned processes; results in seed order.
 
-    The seeds are cut into about ``8 * n_workers`` consecutive shares, each run (policy built,
+    The seeds are cut into about ``25 * n_workers`` consecutive shares, each run (policy built,
     vector env, batches) by the next free process.
     """
     import multiprocessing as mp
