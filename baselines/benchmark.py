@@ -25,7 +25,7 @@ import numpy as np
 
 from baselines.agents import pretrained_names, pretrained_tier, training_budget
 from baselines.controllers import CONTROLLER_FACTORIES
-from baselines.evaluation import REFERENCE, evaluate
+from baselines.evaluation import REFERENCE, _chunks, evaluate
 from baselines.metrics import EPISODE_METRICS, strict_json
 from baselines.protocol import get_tier
 
@@ -302,9 +302,14 @@ def _same_episode(a: Mapping[str, Any], b: Mapping[str, Any]) -> bool:
 
 def _stored_rerun(
     label: str, spec: str, shield: str | None, stored: Mapping[str, Any], seed: int, common: Mapping[str, Any],
-    source: str,
+    source: str, batch: Sequence[int] | None = None,
 ) -> dict[str, Any] | None:  # fmt: skip
     """The record of ``seed`` for the fault figure, run again; checked against the stored per-seed result.
+
+    The episode is run alone first. ``batch``: the seeds of the vector env the stored row was
+    computed in (a row of an earlier ``exo-gym benchmark``): where the episode alone differs, it
+    is run again in that batch, which gives a batched policy's numbers (an SB3 agent: torch
+    rounds a stacked forward pass differently from a single row's).
 
     None when ``spec`` names no policy (e.g. an agent given by a path that is gone). A different
     result means the stored results are not this code's: ``ValueError`` names their source.
@@ -313,14 +318,16 @@ def _stored_rerun(
 
     if spec not in policy_names():
         return None
-    res = evaluate(
-        spec, **{**common, "seeds": [seed]}, name=label, reference=None, progress=False, keep_records=True,
-        shield=shield,
-    )  # fmt: skip
-    if not _same_episode(res["per_seed"][0], stored):
+    kw = {"name": label, "reference": None, "progress": False, "keep_records": [seed], "shield": shield}
+    res = evaluate(spec, **{**common, "seeds": [seed]}, **kw)
+    got = res["per_seed"][0]
+    if not _same_episode(got, stored) and batch is not None and len(batch) > 1:
+        res = evaluate(spec, **{**common, "seeds": list(batch)}, **kw)
+        got = next(p for p in res["per_seed"] if int(p["seed"]) == seed)
+    if not _same_episode(got, stored):
         raise ValueError(
             f"{label}: seed {seed} run again gives another episode than the stored result in {source} "
-            f"(rmse_m {res['per_seed'][0]['rmse_m']!r} against {stored['rmse_m']!r}): the stored results are not "
+            f"(rmse_m {got['rmse_m']!r} against {stored['rmse_m']!r}): the stored results are not "
             "this code's; run the method again"
         )
     return res["records"][0]
@@ -441,6 +448,8 @@ def run_benchmark(
                 if r["seed"] == pick[0]
             ]
     keep = [] if pick is None else [pick[0]]
+    # the seeds of the vector env a benchmark run computed the fault figure's episode in
+    pick_batch = None if pick is None else next(c for c in _chunks(seed_list, batch_size) if pick[0] in c)
     if prior is not None:
         for label in prior_names:
             summary[label] = dict(prior["summary"][label])
@@ -448,7 +457,11 @@ def run_benchmark(
             if pick is not None:
                 base = _base_spec(label, summary[label].get("shield"))
                 row = next(p for p in per_seed[label] if int(p["seed"]) == pick[0])
-                rec = _stored_rerun(label, base, summary[label].get("shield"), row, pick[0], common, prior["path"])
+                # a row the earlier benchmark ran itself (not one it stored) came from its batch
+                batch = None if "stored_results" in summary[label] else pick_batch
+                rec = _stored_rerun(
+                    label, base, summary[label].get("shield"), row, pick[0], common, prior["path"], batch=batch
+                )
                 if rec is not None:
                     fault_records[label] = rec
                 elif log is not None:

@@ -206,3 +206,41 @@ def test_the_benchmark_command_adds_stored_rows(tmp_path, capsys) -> None:  # no
         main([*args, "--add-to", str(out), "--results", str(a)])
     assert exc.value.code == 2
     assert "no results for 1 of the benchmark's 2 seeds" in capsys.readouterr().err
+
+
+class _BatchSized:
+    """pid's action nudged by the batch size: a stand-in for an SB3 agent, whose batched forward pass rounds by batch."""
+
+    def __init__(self, env) -> None:  # noqa: ANN001
+        from baselines import make_controller
+
+        self.pid = make_controller("pid", env)
+
+    def predict(self, obs, **kw):  # noqa: ANN001, ANN003, ANN201
+        a, state = self.pid.predict(obs, **kw)
+        return a + 1e-3 * obs.shape[0], state
+
+
+def test_add_to_reruns_an_earlier_benchmark_row_in_its_batch(tmp_path) -> None:  # noqa: ANN001
+    """The fault figure's episode of a row the earlier benchmark ran is run in that run's batch when alone differs."""
+    from baselines.evaluation import evaluate
+    from baselines.policies import POLICIES, register_policy
+
+    register_policy("batch-sized-pid", _BatchSized)
+    try:
+        seeds = [1000, 1001]
+        first = run_benchmark(["blf-ftc", "batch-sized-pid"], tmp_path / "b", seeds=seeds, progress=False, **_SHORT)
+        pick = first["payload"]["fault_figure"]["seed"]
+        alone = evaluate("batch-sized-pid", seeds=[pick], reference=None, **_SHORT)["per_seed"][0]
+        stored = next(p for p in first["payload"]["per_seed"]["batch-sized-pid"] if p["seed"] == pick)
+        assert alone["rmse_m"] != stored["rmse_m"]  # alone it is another episode
+        f = _stored(tmp_path, "blf.json", "blf", seeds)
+        both = run_benchmark(None, tmp_path / "b", progress=False, results=[f], add_to=tmp_path / "b", **_SHORT)
+        assert list(both["summary"]) == ["blf-ftc", "batch-sized-pid", "blf"]
+        assert strict_json(both["summary"]["batch-sized-pid"]) == strict_json(first["summary"]["batch-sized-pid"])
+        # a stored row is run alone only: the same policy's stored results from a batch of two are refused
+        g = _stored(tmp_path, "bs.json", "batch-sized-pid", seeds)
+        with pytest.raises(ValueError, match=r"batch-sized-pid: seed 100[01] run again gives another episode"):
+            run_benchmark(["blf-ftc"], tmp_path / "c", seeds=seeds, progress=False, results=[g], **_SHORT)
+    finally:
+        POLICIES.pop("batch-sized-pid", None)
