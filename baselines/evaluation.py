@@ -290,9 +290,9 @@ def evaluate(
             seeds are cut into shares of a few seeds that ``n`` fresh processes (``spawn``) take
             as they become free, each share building the policy (a spec that pickles: a name, a
             path, or a picklable object) and its own vector env; the per-seed results are the
-            same as in one process, bit for bit, in the order of ``seeds``. Worth it where the policy costs far more than the env
-            (``mpc``, ``oracle``, ``shield``: a Python loop over the envs); each process costs
-            a few seconds to start.
+            same as in one process, bit for bit, in the order of ``seeds``. Worth it where the
+            policy costs far more than the env (``mpc``, ``oracle``, ``shield``: a Python loop
+            over the envs); each process costs a few seconds to start.
 
     Returns:
         ``{"policy", "tier", "scenario", "seeds", "max_steps", "protocol", "reference",

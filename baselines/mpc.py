@@ -717,15 +717,21 @@ class OracleMPC(MPCController):
 
     def _step_env(self, i: int, si: np.ndarray, first: bool) -> float:
         r = self._rows_state[i]
-        b = self._env._engine.b
         if first or not r:
-            d = int(b.act[i]["input_delay_steps"]) if self.chain else 0
-            r.update(a=np.zeros(self.horizon), u_last=0.0, fn=_functions(self.config, self.chain, d, self.v1))
-            r["p"] = r["fn"].model.params_from_env(self._env, i)
-        fn = r["fn"]
+            r.update(a=np.zeros(self.horizon), u_last=0.0)
+        b = self._env._engine.b
         k = int(b.k[i])
-        # the episode's draw read once at its start; the leakage draws and fault values every period
-        p = fn.model.params_from_env(self._env, i, episode=r["p"])
+        # the episode's draw is read once per episode (a new one: another episode counter or base
+        # key, or the period count gone back), the leakage draws and fault values every period
+        episode = (int(b.episodes[i]), int(b.base_keys[i]))
+        if r.get("episode") != episode or k < r.get("k", -1):
+            d = int(b.act[i]["input_delay_steps"]) if self.chain else 0
+            r["fn"] = _functions(self.config, self.chain, d, self.v1)
+            r["p_episode"] = r["fn"].model.params_from_env(self._env, i)
+            r["episode"] = episode
+        r["k"] = k
+        fn = r["fn"]
+        p = fn.model.params_from_env(self._env, i, episode=r["p_episode"])
         x0 = fn.model.state_from_env(self._env, i)
         z0 = np.concatenate([np.asarray(x0) / fn.sx, [p[fn.i_force] / 10.0, p[fn.i_h], p[fn.i_delta] / 10.0]])
         width = p[self._i_db] * self.u_max

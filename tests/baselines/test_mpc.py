@@ -97,6 +97,19 @@ def test_oracle_is_labelled_privileged_and_tracks() -> None:
     assert worst < 0.2 * env.k_c
 
 
+def test_the_oracle_reads_each_new_episodes_draw_without_episode_start() -> None:
+    """The oracle keeps an episode's draw; a new episode (another seed, or the same seed again) is read anew."""
+    env = ExoKneeEHAEnv("realistic")
+    pol, _ = make_policy("oracle", env)
+    for seed in (1000, 1001, 1001):
+        obs, _ = env.reset(seed=seed)
+        fresh = pol._fn.model.params_from_env(env)
+        for _ in range(30):
+            obs = env.step(pol.predict(obs)[0])[0]  # no episode_start: the oracle tells by the env's records
+        r = pol._rows_state[0]
+        assert np.array_equal(r["p_episode"], fresh), seed
+
+
 def test_the_compiled_rollout_is_the_reference_graph() -> None:
     """The rollout compiled to C (over the plant states only) gives the MX graph's numbers on CasADi's VM."""
     env = ExoKneeEHAEnv("realistic-v1")
