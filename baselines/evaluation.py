@@ -329,11 +329,7 @@ def evaluate(
         "options": {"residual_base": residual_base, "scale": scale, "decision_period": decision_period, "algo": algo},
     }  # fmt: skip
     n_workers = _check_workers(workers, len(seed_list))
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=len(seed_list) * int(steps), unit="step", unit_scale=True, mininterval=0.5)
+    bar = _LazyBar(len(seed_list) * int(steps)) if progress else None
     try:
         if n_workers == 1:
             part = _run_seeds(run, seed_list, bar)
@@ -341,7 +337,6 @@ def evaluate(
             part = _run_in_processes(run, seed_list, n_workers, bar)
     finally:
         if bar is not None:
-            bar.total = bar.n
             bar.close()
     label = name or part["label"]
     per_seed, records = part["per_seed"], part["records"]
@@ -459,7 +454,7 @@ def _run_seeds(run: Mapping[str, Any], seeds: Sequence[int], bar: Any) -> dict[s
         pol = make_shield(shield, pol, builder)
         label = f"{label}+shield"
     if bar is not None and hasattr(bar, "set_description"):
-        bar.set_description(label)
+        bar.set_description(label)  # opens the evaluation's bar once the policy is built
     keep = run["keep"]
     per_seed: list[dict[str, Any]] = []
     records: list[dict[str, Any]] = []
@@ -490,6 +485,35 @@ def _run_seeds(run: Mapping[str, Any], seeds: Sequence[int], bar: Any) -> dict[s
         "periods": int(getattr(pol, "periods", 0)),
         "timing": _timing_of(pol),
     }
+
+
+class _LazyBar:
+    """A tqdm bar over env-steps, opened at its first use.
+
+    An error before the run (a policy that does not load) so prints no bar above its message.
+    """
+
+    def __init__(self, total: int) -> None:
+        self.total = total
+        self._bar: Any = None
+
+    def _open(self) -> Any:
+        if self._bar is None:
+            from tqdm import tqdm
+
+            self._bar = tqdm(total=self.total, unit="step", unit_scale=True, mininterval=0.5)
+        return self._bar
+
+    def set_description(self, text: str) -> None:
+        self._open().set_description(text)
+
+    def update(self, n: int) -> None:
+        self._open().update(n)
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.total = self._bar.n
+            self._bar.close()
 
 
 class _QueueProgress:

@@ -221,6 +221,7 @@ class _BatchSized:
         return a + 1e-3 * obs.shape[0], state
 
 
+@pytest.mark.slow
 def test_add_to_reruns_an_earlier_benchmark_row_in_its_batch(tmp_path) -> None:  # noqa: ANN001
     """The fault figure's episode of a row the earlier benchmark ran is run in that run's batch when alone differs."""
     from baselines.evaluation import evaluate

@@ -143,6 +143,7 @@ def test_evaluate_counts_the_filtered_periods() -> None:
     assert res["shield_intervention_rate"] == res["shield_interventions"] / res["shield_periods"]
 
 
+@pytest.mark.slow
 def test_the_filter_in_worker_processes_counts_every_process() -> None:
     seeds = [1000, 1001, 1002]
     one = evaluate("pid", "realistic-v1", seeds, max_steps=100, shield="mpc", reference=None)
