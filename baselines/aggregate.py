@@ -332,6 +332,18 @@ def _ci(s: Mapping[str, Any], key: str, scale: float, digits: int) -> str:
     return f"{s[key] * scale:.{digits}f} [{lo * scale:.{digits}f}, {hi * scale:.{digits}f}]"
 
 
+def score_distribution(scores: np.ndarray, taus: np.ndarray) -> np.ndarray:
+    """The fraction of ``scores`` (all runs x episodes) above each of ``taus``: rliable's score distribution.
+
+    The same numbers as ``rliable.library.score_distributions`` (a count over the same
+    size, so bit for bit), in one array comparison: rliable's is an ``np.vectorize`` over
+    ``taus``, about 100 us per threshold and bootstrap resample, which made a profile of 101
+    thresholds and 2000 resamples cost minutes.
+    """
+    flat = np.asarray(scores, dtype=np.float64).reshape(-1)
+    return np.mean(flat[:, None] > np.asarray(taus, dtype=np.float64)[None, :], axis=0)
+
+
 def profile_figure(result: Mapping[str, Any], path: str | Path, title: str = "", reps: int = REPS) -> Path:
     """Performance profiles of the in-bound fraction (rliable), with 95 % bands; saved to ``path``."""
     import matplotlib
@@ -343,7 +355,7 @@ def profile_figure(result: Mapping[str, Any], path: str | Path, title: str = "",
     names = list(result["methods"])
     scores = {n: 1.0 - score_matrix(result, n, "violation_fraction") for n in names}
     taus = np.linspace(0.0, 1.0, 101)
-    profiles, cis = library.create_performance_profile(scores, taus, reps=reps)
+    profiles, cis = library.create_performance_profile(scores, taus, custom_profile_func=score_distribution, reps=reps)
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
     for n in names:
         ax.plot(taus, profiles[n], label=n)

@@ -154,3 +154,16 @@ def test_the_table_labels_a_privileged_bound():
     assert row.endswith(f"| {gap:+.3f} |") and abs(gap) > 1e-3
     no_bound = aggregate.format_table(aggregate.summarise(_result({"blf-chain": rng.random((1, 20))}), None, 100))
     assert "gap to" not in no_bound
+
+
+def test_the_score_distribution_is_rliables_bit_for_bit():
+    """The vectorised profile function gives rliable's numbers, ties at a threshold included."""
+    library, _ = aggregate._rliable()
+    rng = np.random.default_rng(7)
+    taus = np.linspace(0.0, 1.0, 101)
+    for shape in ((1, 4), (5, 100), (3, 7, 2)):
+        scores = rng.random(shape)
+        scores.flat[:3] = [0.0, 0.5, 1.0]  # exactly on thresholds: '>' counts them as not above
+        ours = aggregate.score_distribution(scores, taus)
+        assert ours.tobytes() == np.asarray(library.score_distributions(scores, taus)).tobytes(), shape
+    assert aggregate.score_distribution(np.array([[0.5]]), np.array([0.4, 0.5, 0.6])).tolist() == [1.0, 0.0, 0.0]
