@@ -188,6 +188,7 @@ def test_a_benchmark_adds_stored_rows_and_keeps_earlier_ones(tmp_path) -> None: 
     assert math.isfinite(both["summary"]["blf"]["score"])
 
 
+@pytest.mark.slow  # the command line over run_benchmark's --add-to (tested above): three benchmarks, about 23 s
 def test_the_benchmark_command_adds_stored_rows(tmp_path, capsys) -> None:  # noqa: ANN001
     """exo-gym benchmark --add-to DIR --results NAME=FILE,FILE: the rows are added and the table rewritten there."""
     a = _stored(tmp_path, "a.json", "blf", [1000])

@@ -130,6 +130,7 @@ def test_ctrl_c_during_training_saves_the_model(tmp_path):
     assert proc.returncode == 0 and f"{ENV_NAME}_1/{ENV_NAME}.zip" in proc.stdout, proc.stderr[-2000:]
 
 
+@pytest.mark.slow  # a search in a child process, about 45 s
 def test_optimize_without_storage_defaults_to_sqlite_under_the_log_folder(tmp_path):
     args = _optimize_args(tmp_path, "ppo", "x", n_trials=1, budget=128)
     i = args.index("--storage")

@@ -106,7 +106,10 @@ def test_alias_forwards_to_the_zoo_with_defaults_a_later_flag_wins():
     assert opt[opt.index("--storage") + 1] == "sqlite:///runs/sac/optuna.db"
 
 
-@pytest.mark.parametrize("algo", ALGOS_SHIPPED)
+# tqc and crossq share sac's off-policy path through the zoo; their smoke runs (about 25 s) run with -m slow
+@pytest.mark.parametrize(
+    "algo", [pytest.param(a, marks=pytest.mark.slow) if a in ("tqc", "crossq") else a for a in ALGOS_SHIPPED]
+)
 def test_zoo_smoke_run_of_each_shipped_recipe(tmp_path, algo, monkeypatch):
     monkeypatch.chdir(tmp_path)
     conf = tiny_conf(tmp_path, algo)
@@ -345,7 +348,7 @@ def test_the_critic_warm_up_says_that_it_runs(capsys):
     assert model.replay_buffer.size() == 20
 
 
-@pytest.mark.parametrize("algo", ["ppo", "sac"])
+@pytest.mark.parametrize("algo", ["ppo", pytest.param("sac", marks=pytest.mark.slow)])  # sac: about 35 s
 def test_native_training_envs_train_the_same_model_as_dummyvecenv(tmp_path, monkeypatch, capsys, algo):
     """The native batched VecEnv gives the zoo the same transitions: equal seeds, equal weights."""
     from train.native import ENV_VAR
