@@ -461,7 +461,9 @@ def test_gymnasium_and_sb3_env_checkers_pass_for_the_tiers(env_id):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         # Gymnasium tells a v0 or v1 user that a later version exists; each is kept on purpose (its numbers stay reproducible)
-        warnings.filterwarnings("ignore", message=".*is out of date.*upgrading to version `v[12]`", category=DeprecationWarning)
+        warnings.filterwarnings(
+            "ignore", message=".*is out of date.*upgrading to version `v[12]`", category=DeprecationWarning
+        )
         env = gym.make(env_id)
         gym_check_env(env.unwrapped)
         sb3_check_env(env)
