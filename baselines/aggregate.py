@@ -337,8 +337,9 @@ def score_distribution(scores: np.ndarray, taus: np.ndarray) -> np.ndarray:
 
     The same numbers as ``rliable.library.score_distributions`` (a count over the same
     size, so bit for bit), in one array comparison: rliable's is an ``np.vectorize`` over
-    ``taus``, about 100 us per threshold and bootstrap resample, which made a profile of 101
-    thresholds and 2000 resamples cost minutes.
+    ``taus``: a profile of two methods at 101 thresholds and 2000 resamples took 17-21 s
+    with it and 0.9-2.0 s with this one (4 and 500 scores per method, the 2-core reference
+    machine at about half its usual speed).
     """
     flat = np.asarray(scores, dtype=np.float64).reshape(-1)
     return np.mean(flat[:, None] > np.asarray(taus, dtype=np.float64)[None, :], axis=0)
@@ -387,5 +388,5 @@ def write(result: Mapping[str, Any], out: str | Path, base: str | None, reps: in
     return {
         "json": out / "aggregate.json",
         "md": out / "aggregate.md",
-        "profile": profile_figure(result, out / "profile.png"),
+        "profile": profile_figure(result, out / "profile.png", reps=reps),
     }

@@ -167,3 +167,21 @@ def test_the_score_distribution_is_rliables_bit_for_bit():
         ours = aggregate.score_distribution(scores, taus)
         assert ours.tobytes() == np.asarray(library.score_distributions(scores, taus)).tobytes(), shape
     assert aggregate.score_distribution(np.array([[0.5]]), np.array([0.4, 0.5, 0.6])).tolist() == [1.0, 0.0, 0.0]
+
+
+def test_the_profile_uses_the_aggregates_resample_count(tmp_path, monkeypatch):
+    """--reps sets the performance profile's bootstrap as well as the table's."""
+    library, _ = aggregate._rliable()
+    seen = []
+    real = library.create_performance_profile
+
+    def spy(*args, **kw):  # noqa: ANN002, ANN003, ANN202
+        seen.append(kw["reps"])
+        return real(*args, **kw)
+
+    monkeypatch.setattr(library, "create_performance_profile", spy)
+    rng = np.random.default_rng(5)
+    aggregate.write(
+        _result({"blf-chain": rng.random((1, 6)), "pid": rng.random((2, 6))}), tmp_path, "blf-chain", reps=50
+    )
+    assert seen == [50]
