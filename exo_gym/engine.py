@@ -36,6 +36,8 @@ from exo_gym.kernels import (
     Batch,
     InfoColumns,
     SameStep,
+    _chain_step_all,
+    _ideal_reset_all,
     _init_rows,
     _observe_rows,
     _paper_templates,
@@ -107,7 +109,7 @@ class Engine:
         self._all = np.ones(n, dtype=bool)  # the default mask; never handed out
         self._k_c = config.k_c_m
         self._actions = np.zeros(n)  # the actions of a step, in the engine's own array (the bound loops' type)
-        self._steps: dict[bool, BoundKernel] = {}  # the stepping loops bound to this engine's arrays, by path
+        self._steps: dict[bool | str, BoundKernel] = {}  # the stepping loops bound to this engine's arrays, by path
         self._none_pending = np.zeros(n, dtype=bool)
         self._no_columns = InfoColumns.empty(0)
         #: The info columns of the last NEXT_STEP step (fresh arrays each step), until anything else changes the envs.
@@ -117,6 +119,9 @@ class Engine:
         #: only set ``chain`` to the configuration's ``tier_draw``, which this includes.
         self.full = bool(self.cfg[0]["tier_draw"] != 0.0)
         self._mask_keys = tuple("_" + key for key in (*INFO_KEYS, "k_c"))
+        # the reset loop: without a tier no draw puts an env on the chain, and the ideal loop
+        # (no tier draws, no sensor model) writes the same bits for less compilation
+        self._tier = bool(self.cfg[0]["tier_draw"] != 0.0)
         self._k_c_all = np.full(n, config.k_c_m)
 
     def __getstate__(self) -> dict[str, Any]:
@@ -152,7 +157,7 @@ class Engine:
             else:
                 b.episodes[i] += 1
             self.started[i] = True
-        _reset_all(self.n, mask, b, self.templates, self.cfg)
+        (_reset_all if self._tier else _ideal_reset_all)(self.n, mask, b, self.templates, self.cfg)
         if pins:
             self._apply_options(pins, mask)
         self.full = bool(self.cfg[0]["tier_draw"] != 0.0 or (b.state["chain"] != 0.0).any())
@@ -222,9 +227,10 @@ class Engine:
 
     def _run(self, pending: np.ndarray, cols: InfoColumns) -> None:
         """The stepping loop of the current path on ``self._actions``; envs in ``pending`` start their next episode instead."""
-        step = self._steps.get(self.full)
+        path = "chain" if self._tier else self.full
+        step = self._steps.get(path)
         if step is None:  # bound once per path: the arguments below are always of the same types
-            step = self._steps[self.full] = _step_all[self.full].bind(
+            step = self._steps[path] = (_chain_step_all if self._tier else _step_all[self.full]).bind(
                 pending, self.b, self.templates, self.cfg, self._actions, cols
             )
         if step(self.n, pending, self.b, self.templates, self.cfg, self._actions, cols):
@@ -253,7 +259,7 @@ class Engine:
         """Go on to the next episode of every env in ``mask`` (no new seed)."""
         self._columns = None
         self.b.episodes[mask] += 1
-        _reset_all(self.n, mask, self.b, self.templates, self.cfg)
+        (_reset_all if self._tier else _ideal_reset_all)(self.n, mask, self.b, self.templates, self.cfg)
 
     def ended(self) -> np.ndarray:
         """Envs whose episode ended at the last step (terminated or truncated)."""

@@ -4,8 +4,9 @@ Per-env data live in named records (:class:`Batch`): the kernels read
 ``b.plant[i].bulk_modulus_pa``, never a column number. ``*_row`` functions do one env
 (observe, draw a new episode, start it, step it); every batch loop is a serial
 ``*_rows(lo, hi, ...)`` with a threaded twin, paired in a :class:`~exo_gym._jit.BatchKernel`
-(:data:`_step_all`, :data:`_reset_all`); the stepping loop comes in a full and an
-ideal variant (:func:`_step_row`) and does the autoreset. :func:`_paper_templates`
+(:data:`_step_all`, :data:`_chain_step_all`, :data:`_reset_all`, :data:`_ideal_reset_all`); the
+stepping loop comes in a full, an ideal and a chain variant (:func:`_step_row`) and does
+the autoreset. :func:`_paper_templates`
 builds what a reset copies before it draws. The episode plumbing around these loops is
 :class:`exo_gym.engine.Engine`.
 """
@@ -178,7 +179,12 @@ def _observe_row(i, b, c, u_cmd, u, h, d, hit, first, full):  # pragma: no cover
 
 
 @nb.njit(cache=True, inline="always")
-def _draw_row(i, b, tpl, c):  # pragma: no cover - compiled
+def _draw_row(i, b, tpl, c, full):  # pragma: no cover - compiled
+    """Copy the templates into env i's records and draw its episode; ``full`` as in :func:`_step_row`.
+
+    The ideal variant (``full`` a constant ``False``, for configurations without a tier) has no
+    tier draw; such a configuration's ``tier_draw`` is 0, so both variants write the same.
+    """
     b.keys[i] = mix64(b.base_keys[i] ^ mix64(np.uint64(b.episodes[i])))
     t = tpl[0]
     b.plant[i] = t.plant
@@ -189,31 +195,41 @@ def _draw_row(i, b, tpl, c):  # pragma: no cover - compiled
     b.faults[i] = t.faults
     if c.random_draw != 0.0:
         draw_random(b.plant[i], b.sig[i], b.faults[i], t.rc, b.keys[i])
-    if c.tier_draw != 0.0:
-        draw_tier(b.plant[i], b.act[i], b.sen[i], b.limb[i], b.faults[i], t.tc, b.keys[i])
+    if full:
+        if c.tier_draw != 0.0:
+            draw_tier(b.plant[i], b.act[i], b.sen[i], b.limb[i], b.faults[i], t.tc, b.keys[i])
     b.state[i].chain = c.tier_draw
 
 
 # Compile time. numba's IR inliner (``inline="always"``) re-types and copies a callee at each
-# call site, so only the hot ideal path is inlined into the stepping loops. Everything else is
-# a called function, compiled once and shared: the reset path, which runs once per episode
-# (:func:`_begin_row`, :func:`_init_row`, :func:`_observe_now`, and the draws
-# ``draw_random``, ``draw_tier`` and their helpers), the chain's integrator
+# call site, and each compiled function costs 0.5-1 s on its own, so the code is cut into as
+# few compiled functions as share work. The stepping loops inline the hot path of their
+# variant. The reset path of a start (draw, state, first observation) is inlined into the two
+# reset loops (:func:`_reset_rows`, :func:`_ideal_reset_rows`), which the stepping loops call
+# for an autoreset, one env at a time. Called functions, compiled once and shared: the draws
+# (``draw_random``, ``draw_tier`` and their helpers), the chain's integrator
 # (``integrate_period_chain``, whose RK4 stages are one loop) and the sensor model
-# (``measure``). Measured on a cold cache on one core: the first single-env step 139 s before,
-# 42-48 s after; the first step of a vector env on realistic-v1 182 s before, 56-73 s after;
-# env-steps/s unchanged within the machine's noise; results bit for bit the same (the golden
-# trajectories, v1 tiers included). ``benchmarks/cold_start.py`` measures it.
-@nb.njit(cache=True, error_model="numpy")
+# (``measure``). A configuration without a tier compiles neither the tier's draws nor the
+# sensor model (the ideal reset loop), a tier's configuration not the ideal integrator (the
+# chain's stepping loop). Results are the same bit for bit in every variant (the golden
+# trajectories, v1 tiers included); ``benchmarks/cold_start.py`` measures the first use.
+@nb.njit(cache=True, inline="always")
 def _observe_now(i, b, c):  # pragma: no cover - compiled
     """Fill env i's info and observation at its current time, without a step (reset, pinned state)."""
     h, d = fault_values(b.faults[i], b.k[i] * c.dt_s, c.delta_max)
     _observe_row(i, b, c, 0.0, 0.0, h, d, False, True, True)
 
 
-@nb.njit(cache=True, error_model="numpy")
-def _init_row(i, b, c):  # pragma: no cover - compiled
-    """Start env i's drawn episode: the state on the reference, empty buffers, the first observation."""
+@nb.njit(cache=True, inline="always")
+def _observe_now_ideal(i, b, c):  # pragma: no cover - compiled
+    """:func:`_observe_now` for an env off the chain (``state.chain == 0``): no sensor model to compile."""
+    h, d = fault_values(b.faults[i], b.k[i] * c.dt_s, c.delta_max)
+    _observe_row(i, b, c, 0.0, 0.0, h, d, False, True, False)
+
+
+@nb.njit(cache=True, inline="always")
+def _start_row(i, b, c):  # pragma: no cover - compiled
+    """Env i's state on the reference and its buffers empty (the part of a start before the first observation)."""
     b.k[i] = 0
     st = b.state[i]
     initial_state_on_reference(st, b.plant[i], b.limb[i], b.sig[i], c)
@@ -228,26 +244,62 @@ def _init_row(i, b, c):  # pragma: no cover - compiled
     inf.sensor_fault_position = 0.0
     inf.sensor_fault_pressure_bore = 0.0
     inf.sensor_fault_pressure_rod = 0.0
+
+
+@nb.njit(cache=True, inline="always")
+def _init_row(i, b, c):  # pragma: no cover - compiled
+    """Start env i's drawn episode: the state on the reference, empty buffers, the first observation."""
+    _start_row(i, b, c)
     _observe_now(i, b, c)
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, inline="always")
 def _begin_row(i, b, tpl, c):  # pragma: no cover - compiled
     """Draw env i's episode from its key and episode counter, and start it."""
-    _draw_row(i, b, tpl, c)
+    _draw_row(i, b, tpl, c, True)
     _init_row(i, b, c)
 
 
 @nb.njit(cache=True, inline="always")
-def _step_row(i, b, c, action, full):  # pragma: no cover - compiled
+def _begin_row_ideal(i, b, tpl, c):  # pragma: no cover - compiled
+    """:func:`_begin_row` for a configuration without a tier (``tier_draw == 0``): every env stays off the chain.
+
+    It writes what :func:`_begin_row` writes for such a configuration, bit for bit, without
+    the tier's draws and the sensor model, so a first env on the ideal plant compiles
+    neither (measured: ``benchmarks/cold_start.py``).
+    """
+    _draw_row(i, b, tpl, c, False)
+    _start_row(i, b, c)
+    _observe_now_ideal(i, b, c)
+
+
+@nb.njit(cache=True, inline="always")
+def _chain_period(i, b, c, st, f, k, t0, dt, nsub, u_cmd, h, d, r0, r1, r2):  # pragma: no cover - compiled
+    """Env i's period on the realistic chain (command delay, valve, limb, v1 effects); return (u, hit)."""
+    u = h * delayed_command(st, b.act[i], u_cmd, k) + d
+    stuck = valve_stuck(f, t0)
+    extra = leak_growth(f, t0)
+    hit = integrate_period_chain(
+        st, k, t0, dt, nsub, u, stuck, extra, b.plant[i], b.act[i], b.limb[i], b.sig[i], c, r0, r1, r2,
+        c.exact_sines != 0.0,
+    )  # fmt: skip
+    b.info[i].fault_valve_stuck = 1.0 if stuck else 0.0
+    b.info[i].fault_leak_growth = extra
+    return u, hit
+
+
+@nb.njit(cache=True, inline="always")
+def _step_row(i, b, c, action, full, chain_only):  # pragma: no cover - compiled
     """Advance env i by one control period and fill its outputs (actions are finite).
 
-    ``full`` is a compile-time constant: ``True`` in the loops that may meet an env on
-    the realistic chain (``state.chain != 0``), ``False`` in the ideal loops, where the
-    branch into the chain code is a constant ``False`` (removed in compilation). A row with ``chain == 0`` runs the same
-    arithmetic in both, so they agree bit for bit; the ideal loops are only faster (the
-    chain code's mere presence costs the ideal rows about 10 %, measured in
-    benchmarks/throughput.py).
+    ``full`` and ``chain_only`` are compile-time constants: ``full`` is ``True`` in the loops
+    that may meet an env on the realistic chain (``state.chain != 0``), ``False`` in the
+    ideal loops, where the branch into the chain code is a constant ``False`` (removed in
+    compilation); ``chain_only`` (with ``full``) in the loops of a tier's configuration,
+    where every env is on the chain, so the ideal integrator is not compiled. A row runs the
+    same arithmetic in every loop that may meet it, so they agree bit for bit; the ideal
+    loops are only faster (the chain code's mere presence costs the ideal rows about 10 %,
+    measured in benchmarks/throughput.py).
     """
     dt = c.dt_s
     k = b.k[i]
@@ -263,16 +315,10 @@ def _step_row(i, b, c, action, full):  # pragma: no cover - compiled
     r1 = uniform(key, base + 1)
     r2 = uniform(key, base + 2)
     nsub = int(c.n_substeps)
-    if full and st.chain != 0.0:
-        u = h * delayed_command(st, b.act[i], u_cmd, k) + d
-        stuck = valve_stuck(f, t0)
-        extra = leak_growth(f, t0)
-        hit = integrate_period_chain(
-            st, k, t0, dt, nsub, u, stuck, extra, b.plant[i], b.act[i], b.limb[i], b.sig[i], c, r0, r1, r2,
-            c.exact_sines != 0.0,
-        )  # fmt: skip
-        b.info[i].fault_valve_stuck = 1.0 if stuck else 0.0
-        b.info[i].fault_leak_growth = extra
+    if chain_only:
+        u, hit = _chain_period(i, b, c, st, f, k, t0, dt, nsub, u_cmd, h, d, r0, r1, r2)
+    elif full and st.chain != 0.0:
+        u, hit = _chain_period(i, b, c, st, f, k, t0, dt, nsub, u_cmd, h, d, r0, r1, r2)
     else:
         u = h * u_cmd + d
         hit = integrate_period(st, k, t0, dt, nsub, u, b.plant[i], b.sig[i], r0, r1, r2, c.exact_sines != 0.0)
@@ -313,21 +359,26 @@ def _write_columns(lo, hi, b, cols):  # pragma: no cover - compiled
 
 # --- compiled loops -----------------------------------------------------------------------------
 # Each batch loop is a serial ``*_rows(lo, hi, ...)`` and a threaded twin that runs it on chunks.
-# The stepping loop exists twice: ``full`` (any env may be on the chain) and ``ideal`` (no env
-# is; see :func:`_step_row`), as distinct functions, so distinct cache entries. It also does
-# the Gymnasium NEXT_STEP autoreset: an env with ``pending[i]`` starts its next episode
-# instead of stepping (a plain step passes no pending env).
+# The stepping loop exists three times: ``full`` (any env may be on the chain), ``ideal`` (no
+# env is) and ``chain`` (every env is: a tier's configuration; see :func:`_step_row`), as
+# distinct functions, so distinct cache entries. It also does the Gymnasium NEXT_STEP
+# autoreset: an env with ``pending[i]`` starts its next episode instead of stepping (a plain
+# step passes no pending env), through the reset loop of its variant.
 @nb.njit(cache=True, inline="always")
-def _step_loop(lo, hi, pending, b, tpl, c, action, cols, full):  # pragma: no cover - compiled
+def _step_loop(lo, hi, pending, b, tpl, cfg, action, cols, full, chain_only):  # pragma: no cover - compiled
+    c = cfg[0]
     bad = 0
     for i in range(lo, hi):
         if pending[i]:
             b.episodes[i] += 1
-            _begin_row(i, b, tpl, c)
+            if full:
+                _reset_rows(i, i + 1, pending, b, tpl, cfg)
+            else:
+                _ideal_reset_rows(i, i + 1, pending, b, tpl, cfg)
             b.reward[i] = 0.0
             b.terminated[i] = False
         else:
-            _step_row(i, b, c, action, full)
+            _step_row(i, b, c, action, full, chain_only)
             if b.info[i].nonfinite != 0.0:
                 bad += 1
     _write_columns(lo, hi, b, cols)
@@ -336,7 +387,7 @@ def _step_loop(lo, hi, pending, b, tpl, c, action, cols, full):  # pragma: no co
 
 @nb.njit(cache=True, error_model="numpy")
 def _step_rows(lo, hi, pending, b, tpl, cfg, action, cols):  # pragma: no cover - compiled
-    return _step_loop(lo, hi, pending, b, tpl, cfg[0], action, cols, True)
+    return _step_loop(lo, hi, pending, b, tpl, cfg, action, cols, True, False)
 
 
 @nb.njit(cache=True, parallel=True, error_model="numpy")
@@ -349,7 +400,7 @@ def _step_threaded(n, chunks, pending, b, tpl, cfg, action, cols):  # pragma: no
 
 @nb.njit(cache=True, error_model="numpy")
 def _ideal_step_rows(lo, hi, pending, b, tpl, cfg, action, cols):  # pragma: no cover - compiled
-    return _step_loop(lo, hi, pending, b, tpl, cfg[0], action, cols, False)
+    return _step_loop(lo, hi, pending, b, tpl, cfg, action, cols, False, False)
 
 
 @nb.njit(cache=True, parallel=True, error_model="numpy")
@@ -357,6 +408,19 @@ def _ideal_step_threaded(n, chunks, pending, b, tpl, cfg, action, cols):  # prag
     bad = 0
     for j in nb.prange(chunks):
         bad += _ideal_step_rows(j * n // chunks, (j + 1) * n // chunks, pending, b, tpl, cfg, action, cols)
+    return bad
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _chain_step_rows(lo, hi, pending, b, tpl, cfg, action, cols):  # pragma: no cover - compiled
+    return _step_loop(lo, hi, pending, b, tpl, cfg, action, cols, True, True)
+
+
+@nb.njit(cache=True, parallel=True, error_model="numpy")
+def _chain_step_threaded(n, chunks, pending, b, tpl, cfg, action, cols):  # pragma: no cover - compiled
+    bad = 0
+    for j in nb.prange(chunks):
+        bad += _chain_step_rows(j * n // chunks, (j + 1) * n // chunks, pending, b, tpl, cfg, action, cols)
     return bad
 
 
@@ -374,9 +438,27 @@ def _reset_threaded(n, chunks, mask, b, tpl, cfg):  # pragma: no cover - compile
         _reset_rows(j * n // chunks, (j + 1) * n // chunks, mask, b, tpl, cfg)
 
 
+@nb.njit(cache=True, error_model="numpy")
+def _ideal_reset_rows(lo, hi, mask, b, tpl, cfg):  # pragma: no cover - compiled
+    c = cfg[0]
+    for i in range(lo, hi):
+        if mask[i]:
+            _begin_row_ideal(i, b, tpl, c)
+
+
+@nb.njit(cache=True, parallel=True, error_model="numpy")
+def _ideal_reset_threaded(n, chunks, mask, b, tpl, cfg):  # pragma: no cover - compiled
+    for j in nb.prange(chunks):
+        _ideal_reset_rows(j * n // chunks, (j + 1) * n // chunks, mask, b, tpl, cfg)
+
+
 #: Stepping loops by path: ``[True]`` may meet chain rows, ``[False]`` may not (the engine chooses).
 _step_all = {True: BatchKernel(_step_rows, _step_threaded), False: BatchKernel(_ideal_step_rows, _ideal_step_threaded)}
+#: The stepping loop of a tier's configuration (``tier_draw != 0``: every env is on the chain).
+_chain_step_all = BatchKernel(_chain_step_rows, _chain_step_threaded)
+#: The reset loop of any configuration; :data:`_ideal_reset_all`, the same for a configuration without a tier.
 _reset_all = BatchKernel(_reset_rows, _reset_threaded)
+_ideal_reset_all = BatchKernel(_ideal_reset_rows, _ideal_reset_threaded)
 
 
 @nb.njit(cache=True, error_model="numpy")

@@ -161,6 +161,75 @@ def test_ideal_and_full_loops_agree_bit_for_bit_on_ideal_rows(scenario):
         assert same(getattr(cols_full, name), getattr(cols_ideal, name)), name
 
 
+@pytest.mark.parametrize("scenario", ["paper", "random"])
+def test_ideal_reset_loop_writes_what_the_full_one_writes(scenario):
+    """A configuration without a tier resets through the ideal loop: the same bits as the full reset."""
+    from engine_helpers import make_engine, same
+
+    from exo_gym.kernels import _ideal_reset_all, _reset_all
+
+    n = 6
+    full, ideal = make_engine(n, key=4, scenario=scenario), make_engine(n, key=4, scenario=scenario)
+    mask = np.array([True, False, True, True, False, True])
+    for episode in range(3):
+        full.b.episodes[mask] += 1
+        ideal.b.episodes[mask] += 1
+        _reset_all(n, mask, full.b, full.templates, full.cfg)
+        _ideal_reset_all(n, mask, ideal.b, ideal.templates, ideal.cfg)
+        for name in full.b._fields:
+            assert same(getattr(full.b, name), getattr(ideal.b, name)), (episode, name)
+
+
+@pytest.mark.parametrize("scenario", ["realistic", "harsh-v1"])
+def test_chain_loop_agrees_bit_for_bit_with_the_full_loop_on_a_tier(scenario):
+    """A tier's stepping loop is the full one without the ideal integrator: same bits, autoresets included."""
+    from engine_helpers import make_engine, same
+
+    from exo_gym.kernels import InfoColumns, _chain_step_all, _step_all
+
+    n = 4
+    full, chain = make_engine(n, key=21, scenario=scenario), make_engine(n, key=21, scenario=scenario)
+    assert full._tier and (full.b.state["chain"] != 0.0).all()
+    rng = np.random.default_rng(2)
+    pending = np.zeros(n, dtype=bool)
+    for k in range(300):
+        a = rng.uniform(-1, 1, n)
+        pending[:] = k % 71 == 70
+        pending[k % n] |= k % 53 == 52
+        cols_full, cols_chain = InfoColumns.empty(n), InfoColumns.empty(n)
+        _step_all[True](n, pending, full.b, full.templates, full.cfg, a, cols_full)
+        _chain_step_all(n, pending, chain.b, chain.templates, chain.cfg, a, cols_chain)
+    for name in full.b._fields:
+        assert same(getattr(full.b, name), getattr(chain.b, name)), name
+    for name in InfoColumns._fields:
+        assert same(getattr(cols_full, name), getattr(cols_chain, name)), name
+
+
+def test_engine_compiles_only_its_configurations_variants():
+    """A first env without a tier takes the ideal reset and stepping loops; a tier's env, the chain's loop.
+
+    Counted in a child process (this checkout's cache, warm after the tests above) by the
+    overloads, compiled or loaded, of each loop. The ideal reset loop has no tier draw and
+    no sensor model and the chain's loop no ideal integrator, so neither is compiled for a
+    configuration that cannot use it.
+    """
+    import subprocess
+    import sys
+
+    code = """
+import gymnasium as gym, numpy as np, exo_gym
+from exo_gym import kernels as k
+loops = (k._reset_rows, k._ideal_reset_rows, k._step_rows, k._ideal_step_rows, k._chain_step_rows)
+env = gym.make(exo_gym.ENV_ID); env.reset(seed=0); env.step(np.zeros(1, np.float32))
+print([len(f.overloads) for f in loops])
+venv = gym.make_vec("exo_gym/ExoKneeEHA-Realistic-v1", num_envs=2, vectorization_mode="vector_entry_point")
+venv.reset(seed=0); venv.step(np.zeros((2, 1), np.float32))
+print([len(f.overloads) for f in loops])
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.split("\n")[-3:-1] == ["[0, 1, 0, 1, 0]", "[1, 1, 0, 1, 1]"], out
+
+
 @pytest.mark.parametrize("scenario", ["paper", "realistic"])
 def test_info_columns_of_the_loop_are_the_transposed_records(scenario):
     """The rows a NEXT_STEP step hands out are the info records, as the main thread would transpose them."""
