@@ -5,7 +5,7 @@ Per-env data live in named records (:class:`Batch`): the kernels read
 (observe, draw a new episode, start it, step it); every batch loop is a serial
 ``*_rows(lo, hi, ...)`` with a threaded twin, paired in a :class:`~exo_gym._jit.BatchKernel`
 (:data:`_step_all`, :data:`_chain_step_all`, :data:`_reset_all`, :data:`_ideal_reset_all`); the
-stepping loop comes in a full, an ideal and a chain variant (:func:`_step_row`) and does
+stepping loop comes in a full, an ideal and a chain variant (:func:`_stepping_loop`) and does
 the autoreset. :func:`_paper_templates`
 builds what a reset copies before it draws. The episode plumbing around these loops is
 :class:`exo_gym.engine.Engine`.
@@ -151,7 +151,7 @@ def _clip(v, lo, hi):  # pragma: no cover - compiled
 def _observe_row(i, b, c, u_cmd, u, h, d, hit, first, full):  # pragma: no cover - compiled
     """Fill env i's info and observation at its current time; return |e| / k_c.
 
-    ``full`` is a compile-time constant (see :func:`_step_row`).
+    ``full`` is a compile-time constant (see :func:`_stepping_loop`).
     """
     st = b.state[i]
     inf = b.info[i]
@@ -180,7 +180,7 @@ def _observe_row(i, b, c, u_cmd, u, h, d, hit, first, full):  # pragma: no cover
 
 @nb.njit(cache=True, inline="always")
 def _draw_row(i, b, tpl, c, full):  # pragma: no cover - compiled
-    """Copy the templates into env i's records and draw its episode; ``full`` as in :func:`_step_row`.
+    """Copy the templates into env i's records and draw its episode; ``full`` as in :func:`_stepping_loop`.
 
     The ideal variant (``full`` a constant ``False``, for configurations without a tier) has no
     tier draw; such a configuration's ``tier_draw`` is 0, so both variants write the same.
@@ -288,46 +288,6 @@ def _chain_period(i, b, c, st, f, k, t0, dt, nsub, u_cmd, h, d, r0, r1, r2):  # 
     return u, hit
 
 
-@nb.njit(cache=True, inline="always")
-def _step_row(i, b, c, action, full, chain_only):  # pragma: no cover - compiled
-    """Advance env i by one control period and fill its outputs (actions are finite).
-
-    ``full`` and ``chain_only`` are compile-time constants: ``full`` is ``True`` in the loops
-    that may meet an env on the realistic chain (``state.chain != 0``), ``False`` in the
-    ideal loops, where the branch into the chain code is a constant ``False`` (removed in
-    compilation); ``chain_only`` (with ``full``) in the loops of a tier's configuration,
-    where every env is on the chain, so the ideal integrator is not compiled. A row runs the
-    same arithmetic in every loop that may meet it, so they agree bit for bit; the ideal
-    loops are only faster (the chain code's mere presence costs the ideal rows about 10 %,
-    measured in benchmarks/throughput.py).
-    """
-    dt = c.dt_s
-    k = b.k[i]
-    t0 = k * dt
-    a = _clip(action[i], -1.0, 1.0)
-    f = b.faults[i]
-    h, d = fault_values(f, t0, c.delta_max)
-    u_cmd = c.u_max * a
-    st = b.state[i]
-    base = STEP_STREAM + 3 * k
-    key = b.keys[i]
-    r0 = uniform(key, base)
-    r1 = uniform(key, base + 1)
-    r2 = uniform(key, base + 2)
-    nsub = int(c.n_substeps)
-    if chain_only:
-        u, hit = _chain_period(i, b, c, st, f, k, t0, dt, nsub, u_cmd, h, d, r0, r1, r2)
-    elif full and st.chain != 0.0:
-        u, hit = _chain_period(i, b, c, st, f, k, t0, dt, nsub, u_cmd, h, d, r0, r1, r2)
-    else:
-        u = h * u_cmd + d
-        hit = integrate_period(st, k, t0, dt, nsub, u, b.plant[i], b.sig[i], r0, r1, r2, c.exact_sines != 0.0)
-    b.k[i] += 1
-    z = _observe_row(i, b, c, u_cmd, u, h, d, hit, False, full)
-    b.reward[i] = reward_of(z, a, c)
-    b.terminated[i] = is_terminal(z, hit, c)
-
-
 @nb.njit(cache=True, error_model="numpy")
 def _write_columns(lo, hi, b, cols):  # pragma: no cover - compiled
     """Copy the reported info entries of envs lo..hi-1 into ``cols`` (if it has columns).
@@ -359,35 +319,76 @@ def _write_columns(lo, hi, b, cols):  # pragma: no cover - compiled
 
 # --- compiled loops -----------------------------------------------------------------------------
 # Each batch loop is a serial ``*_rows(lo, hi, ...)`` and a threaded twin that runs it on chunks.
-# The stepping loop exists three times: ``full`` (any env may be on the chain), ``ideal`` (no
-# env is) and ``chain`` (every env is: a tier's configuration; see :func:`_step_row`), as
-# distinct functions, so distinct cache entries. It also does the Gymnasium NEXT_STEP
-# autoreset: an env with ``pending[i]`` starts its next episode instead of stepping (a plain
-# step passes no pending env), through the reset loop of its variant.
-@nb.njit(cache=True, inline="always")
-def _step_loop(lo, hi, pending, b, tpl, cfg, action, cols, full, chain_only):  # pragma: no cover - compiled
-    c = cfg[0]
-    bad = 0
-    for i in range(lo, hi):
-        if pending[i]:
-            b.episodes[i] += 1
-            if full:
-                _reset_rows(i, i + 1, pending, b, tpl, cfg)
+def _stepping_loop(full: bool, chain_only: bool):
+    """The serial stepping loop of one variant: every env of ``lo..hi-1`` one control period on.
+
+    ``full`` and ``chain_only`` are constants of the compiled loop (closure variables, so
+    numba removes the branches they decide): ``full`` in the loops that may meet an env on
+    the realistic chain (``state.chain != 0``), not in the ideal loop; ``chain_only`` (with
+    ``full``) in the loop of a tier's configuration, where every env is on the chain, so the
+    ideal integrator is not compiled. A row runs the same arithmetic in every loop that may
+    meet it, so they agree bit for bit; the ideal loop is only faster (the chain code's mere
+    presence costs the ideal rows about 10 %, measured in benchmarks/throughput.py).
+
+    The loop also does the Gymnasium NEXT_STEP autoreset: an env with ``pending[i]`` starts
+    its next episode through the reset loop of its variant instead of stepping (a plain step
+    passes no pending env). Actions are finite. The period's code is written here, in the
+    loop's own body, not in an inlined function: the same code inlined one level deeper
+    (numba's ``inline="always"``) ran the ideal step 25-30 % slower (one thread, N = 1024,
+    alternating in one process).
+    """
+
+    def rows(lo, hi, pending, b, tpl, cfg, action, cols):  # pragma: no cover - compiled
+        c = cfg[0]
+        dt = c.dt_s
+        nsub = int(c.n_substeps)
+        exact = c.exact_sines != 0.0
+        bad = 0
+        for i in range(lo, hi):
+            if pending[i]:
+                b.episodes[i] += 1
+                if full:
+                    _reset_rows(i, i + 1, pending, b, tpl, cfg)
+                else:
+                    _ideal_reset_rows(i, i + 1, pending, b, tpl, cfg)
+                b.reward[i] = 0.0
+                b.terminated[i] = False
+                continue
+            k = b.k[i]
+            t0 = k * dt
+            a = _clip(action[i], -1.0, 1.0)
+            f = b.faults[i]
+            h, d = fault_values(f, t0, c.delta_max)
+            u_cmd = c.u_max * a
+            st = b.state[i]
+            base = STEP_STREAM + 3 * k
+            key = b.keys[i]
+            r0 = uniform(key, base)
+            r1 = uniform(key, base + 1)
+            r2 = uniform(key, base + 2)
+            if chain_only:
+                u, hit = _chain_period(i, b, c, st, f, k, t0, dt, nsub, u_cmd, h, d, r0, r1, r2)
+            elif full and st.chain != 0.0:
+                u, hit = _chain_period(i, b, c, st, f, k, t0, dt, nsub, u_cmd, h, d, r0, r1, r2)
             else:
-                _ideal_reset_rows(i, i + 1, pending, b, tpl, cfg)
-            b.reward[i] = 0.0
-            b.terminated[i] = False
-        else:
-            _step_row(i, b, c, action, full, chain_only)
+                u = h * u_cmd + d
+                hit = integrate_period(st, k, t0, dt, nsub, u, b.plant[i], b.sig[i], r0, r1, r2, exact)
+            b.k[i] += 1
+            z = _observe_row(i, b, c, u_cmd, u, h, d, hit, False, full)
+            b.reward[i] = reward_of(z, a, c)
+            b.terminated[i] = is_terminal(z, hit, c)
             if b.info[i].nonfinite != 0.0:
                 bad += 1
-    _write_columns(lo, hi, b, cols)
-    return bad
+        _write_columns(lo, hi, b, cols)
+        return bad
+
+    return rows
 
 
-@nb.njit(cache=True, error_model="numpy")
-def _step_rows(lo, hi, pending, b, tpl, cfg, action, cols):  # pragma: no cover - compiled
-    return _step_loop(lo, hi, pending, b, tpl, cfg, action, cols, True, False)
+# Three variants, distinct functions (numba's cache tells them apart by their closure variables).
+_step_rows = nb.njit(cache=True, error_model="numpy")(_stepping_loop(True, False))
+_ideal_step_rows = nb.njit(cache=True, error_model="numpy")(_stepping_loop(False, False))
+_chain_step_rows = nb.njit(cache=True, error_model="numpy")(_stepping_loop(True, True))
 
 
 @nb.njit(cache=True, parallel=True, error_model="numpy")
@@ -398,22 +399,12 @@ def _step_threaded(n, chunks, pending, b, tpl, cfg, action, cols):  # pragma: no
     return bad
 
 
-@nb.njit(cache=True, error_model="numpy")
-def _ideal_step_rows(lo, hi, pending, b, tpl, cfg, action, cols):  # pragma: no cover - compiled
-    return _step_loop(lo, hi, pending, b, tpl, cfg, action, cols, False, False)
-
-
 @nb.njit(cache=True, parallel=True, error_model="numpy")
 def _ideal_step_threaded(n, chunks, pending, b, tpl, cfg, action, cols):  # pragma: no cover - compiled
     bad = 0
     for j in nb.prange(chunks):
         bad += _ideal_step_rows(j * n // chunks, (j + 1) * n // chunks, pending, b, tpl, cfg, action, cols)
     return bad
-
-
-@nb.njit(cache=True, error_model="numpy")
-def _chain_step_rows(lo, hi, pending, b, tpl, cfg, action, cols):  # pragma: no cover - compiled
-    return _step_loop(lo, hi, pending, b, tpl, cfg, action, cols, True, True)
 
 
 @nb.njit(cache=True, parallel=True, error_model="numpy")

@@ -650,7 +650,7 @@ class SymbolicModel:
 
         Reads the engine's records (``env.unwrapped._engine.b``): the drawn plant, chain,
         limb and signals, the period's leakage draws and fault values (h, delta, leakage
-        growth, stuck valve), as the kernel's ``_step_row`` computes them.
+        growth, stuck valve), as the kernel's stepping loop (``kernels._stepping_loop``) computes them.
 
         ``episode``: an earlier result of this call for the same env and episode. Only the
         entries that change from period to period (the leakage draws and the fault values)
@@ -712,7 +712,7 @@ def _orifice_substeps(nsub: int, dt: float, k: float, x_abs: float, y: float, p1
 
 @nb.njit(cache=True)
 def _faults_at(f, t0, delta_max):  # pragma: no cover - compiled
-    """(h, delta, leakage growth, stuck) of a (1,) fault record at t0, as ``_step_row`` computes them."""
+    """(h, delta, leakage growth, stuck) of a (1,) fault record at t0, as the kernel's stepping loop computes them."""
     h, d = fault_values(f[0], t0, delta_max)
     return h, d, leak_growth(f[0], t0), valve_stuck(f[0], t0)
 
