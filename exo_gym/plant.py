@@ -75,7 +75,6 @@ from exo_gym.geometry import angle_of_rod, rod_kinematics
 from exo_gym.params import PlantParams
 from exo_gym.signals import (
     PHASOR_RESEED_PERIODS,
-    phasor_advance,
     phasor_restep,
     phasor_seed,
     phasor_value,
@@ -138,48 +137,57 @@ def _restep_loads(sig, ph, step):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, inline="always")
-def _advance_loads(sig, ph):  # pragma: no cover - compiled
-    """Move the load signals' sinusoids one grid step on."""
-    phasor_advance(sig.fe_n, ph[0])
-    phasor_advance(sig.fh_n, ph[1])
-    phasor_advance(sig.q_li_m3_s, ph[2])
-    phasor_advance(sig.q_le1_m3_s, ph[3])
-    phasor_advance(sig.q_le2_m3_s, ph[4])
-
-
-@nb.njit(cache=True, inline="always")
-def _loads_now(sig, ph, r_li, r_le1, r_le2):  # pragma: no cover - compiled
-    """:func:`loads_at` at the rotated sinusoids' current grid time."""
-    f_ext = phasor_value(sig.fe_n, ph[0], 0.0) + phasor_value(sig.fh_n, ph[1], 0.0)
+def _loads_now(sig, ph, r_li, r_le1, r_le2, advance):  # pragma: no cover - compiled
+    """:func:`loads_at` from the rotated sinusoids: at their grid time, or with ``advance`` one grid step on (moved there)."""
+    f_ext = phasor_value(sig.fe_n, ph[0], 0.0, advance) + phasor_value(sig.fh_n, ph[1], 0.0, advance)
     return (
         f_ext,
-        phasor_value(sig.q_li_m3_s, ph[2], r_li),
-        phasor_value(sig.q_le1_m3_s, ph[3], r_le1),
-        phasor_value(sig.q_le2_m3_s, ph[4], r_le2),
+        phasor_value(sig.q_li_m3_s, ph[2], r_li, advance),
+        phasor_value(sig.q_le1_m3_s, ph[3], r_le1, advance),
+        phasor_value(sig.q_le2_m3_s, ph[4], r_le2, advance),
     )
 
 
 @nb.njit(cache=True, inline="always")
-def derivatives(y, v, p1, p2, u, plant, f_ext, q_li, q_le1, q_le2, cli, mass):  # pragma: no cover - compiled
-    """Time derivative (dy, dv, dP1, dP2) in SI for given loads, leakage coefficient and moving mass."""
+def valve_law_flows(u, plant):  # pragma: no cover - compiled
+    """(Q1, Q2) [m^3/s] of the ideal valve at command u, for forward and for backward motion (paper Eq. 3).
+
+    Returns ``(Q1 forward, Q2 forward, Q1 backward, Q2 backward)``: the flow gain depends on
+    the direction of motion, which :func:`derivatives_with_flows` picks per stage.
+    """
+    ks = plant.valve_gain_m3_per_s
+    rho = plant.area_bore_m2 / plant.area_rod_m2
+    return ks * u, ks * u / rho, rho * ks * u, ks * u
+
+
+@nb.njit(cache=True, inline="always")
+def derivatives_with_flows(y, v, p1, p2, u, flows, plant, f_ext, q_li, q_le1, q_le2, cli, mass):  # pragma: no cover
+    """:func:`derivatives` with the valve law's flows at u already taken (:func:`valve_law_flows`).
+
+    The integrator of a period with one command takes them once a period instead of once a stage.
+    """
     s1 = plant.area_bore_m2
     s2 = plant.area_rod_m2
     beta = plant.bulk_modulus_pa
-    ks = plant.valve_gain_m3_per_s
-    rho = s1 / s2
     # Valve law, paper Eq. (3): the flow gain depends on the direction of motion.
     forward = v >= 0.0 if plant.valve_model == 0.0 else u >= 0.0
     if forward:
-        q1 = ks * u
-        q2 = ks * u / rho
+        q1, q2 = flows[0], flows[1]
     else:
-        q1 = rho * ks * u
-        q2 = ks * u
+        q1, q2 = flows[2], flows[3]
     q_int = q_li + cli * (p1 - p2)
     dp1 = beta / (plant.volume_bore_m3 + s1 * y) * (q1 - s1 * v - q_int - q_le1)
     dp2 = beta / (plant.volume_rod_m3 - s2 * y) * (s2 * v - q2 + q_int - q_le2)
     dv = (p1 * s1 - p2 * s2 - plant.friction_n_s_per_m * v - f_ext) / mass
     return v, dv, dp1, dp2
+
+
+@nb.njit(cache=True, inline="always")
+def derivatives(y, v, p1, p2, u, plant, f_ext, q_li, q_le1, q_le2, cli, mass):  # pragma: no cover - compiled
+    """Time derivative (dy, dv, dP1, dP2) in SI for given loads, leakage coefficient and moving mass."""
+    return derivatives_with_flows(
+        y, v, p1, p2, u, valve_law_flows(u, plant), plant, f_ext, q_li, q_le1, q_le2, cli, mass
+    )
 
 
 @nb.njit(cache=True, inline="always")
@@ -522,6 +530,7 @@ def integrate_period(st, k, t0, dt, nsub, u, plant, sig, r0, r1, r2, exact):  # 
     cli = plant.internal_leak_coeff_m3_per_s_pa
     m = plant.mass_kg
     hit = False
+    flows = valve_law_flows(u, plant)  # one command a period
     ph = st.load_phasor
     if not exact and (k % PHASOR_RESEED_PERIODS == 0 or st.phasor_k != k):
         _seed_loads(sig, ph, t0, 0.5 * hs)
@@ -540,12 +549,10 @@ def integrate_period(st, k, t0, dt, nsub, u, plant, sig, r0, r1, r2, exact):  # 
                 if exact:
                     fa, la, lb, lc = _loads_exact(sig, t + h, r0, r1, r2)
                 else:
-                    if q != 0:
-                        _advance_loads(sig, ph)
-                    fa, la, lb, lc = _loads_now(sig, ph, r0, r1, r2)
-            ky, kv, ka, kb = derivatives(
+                    fa, la, lb, lc = _loads_now(sig, ph, r0, r1, r2, q != 0)
+            ky, kv, ka, kb = derivatives_with_flows(
                 y if first else y + h * ky, v if first else v + h * kv, p1 if first else p1 + h * ka,
-                p2 if first else p2 + h * kb, u, plant, fa, la, lb, lc, cli, m,
+                p2 if first else p2 + h * kb, u, flows, plant, fa, la, lb, lc, cli, m,
             )  # fmt: skip
             w = 2.0 if q == 1 or q == 2 else 1.0
             sy = ky if first else sy + w * ky
@@ -657,9 +664,7 @@ def integrate_period_chain(
                 if q != 2:
                     fa, la, lb, lc = _loads_exact(sig, t + h, r0, r1, r2)
             elif q == 1 or q == 3 or (q == 0 and j == 0):  # the period's start, then each next stage time
-                if q != 0:
-                    _advance_loads(sig, ph)
-                fa, la, lb, lc = _loads_now(sig, ph, r0, r1, r2)
+                fa, la, lb, lc = _loads_now(sig, ph, r0, r1, r2, q != 0)
             ky, kv, ka, kb = _stage(
                 s + h, y if first else y + h * ky, v if first else v + h * kv,
                 p1 if first else p1 + h * ka, p2 if first else p2 + h * kb, st, u, stuck, cli, plant,

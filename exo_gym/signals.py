@@ -118,12 +118,20 @@ def phasor_derivatives(row, ph):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, inline="always")
-def phasor_value(row, ph, r):  # pragma: no cover - compiled
-    """s(t) of a packed row from its rotated sinusoids, with held uniform r for the random term."""
+def phasor_value(row, ph, r, advance=False):  # pragma: no cover - compiled
+    """s(t) of a packed row from its rotated sinusoids, with held uniform r for the random term.
+
+    With ``advance``, each sinusoid is first moved one grid step on (:func:`phasor_advance`,
+    the same arithmetic) and the value is that of the next grid time: one pass over the terms.
+    """
     s = row[0] + row[SIGNAL_WIDTH - 1] * r
     for k in range(N_SINES):
         a = row[1 + 3 * k]
         if a != 0.0:
+            if advance:
+                sn, cs, ds, dc = ph[k, 0], ph[k, 1], ph[k, 2], ph[k, 3]
+                ph[k, 0] = sn * dc + cs * ds
+                ph[k, 1] = cs * dc - sn * ds
             s += a * ph[k, 0]
     return s
 
