@@ -588,15 +588,8 @@ def _project(y, v, p1, p2, ymin, ymax, pch, prl, hit):  # pragma: no cover - com
 
 
 @nb.njit(cache=True, inline="always")
-def _stage(
-    s, y, v, p1, p2, st, u, stuck, cli, plant, act, limb, cfg, f_ext, q_li, q_le1, q_le2, v1, k, wearer, tau_w
-):  # pragma: no cover
-    """Derivatives of the full model (valve dynamics, dead band, limb; v1 effects if ``v1``) at a stage.
-
-    ``s`` is the stage's time into the period, ``f_ext, q_li, q_le1, q_le2`` the loads at its
-    time, ``k`` the land gain, ``tau_w`` the wearer's torque (used if ``wearer``; else the v0
-    limb load runs).
-    """
+def _flow_opening(s, st, u, stuck, act, cfg):  # pragma: no cover - compiled
+    """The spool's flow-effective opening [valve units] ``s`` seconds into the period (lag or second order, dead band)."""
     if stuck:
         opening = st.valve
     elif act.valve_natural_frequency_rad_s > 0.0:
@@ -605,7 +598,18 @@ def _stage(
         )[0]
     else:
         opening = valve_opening(s, st.valve, u, act.valve_tau_s, act.valve_rate_limit_fs_per_s * cfg.u_max)
-    q_in = dead_band(opening, act.valve_deadband_frac * cfg.u_max)
+    return dead_band(opening, act.valve_deadband_frac * cfg.u_max)
+
+
+@nb.njit(cache=True, inline="always")
+def _stage(
+    y, v, p1, p2, q_in, cli, plant, limb, cfg, f_ext, q_li, q_le1, q_le2, v1, k, wearer, tau_w
+):  # pragma: no cover
+    """Derivatives of the full model (limb; v1 effects if ``v1``) at a stage with flow-effective opening ``q_in``.
+
+    ``f_ext, q_li, q_le1, q_le2`` are the loads at the stage's time, ``k`` the land gain,
+    ``tau_w`` the wearer's torque (used if ``wearer``; else the v0 limb load runs).
+    """
     mass = plant.mass_kg
     if wearer or has_limb(limb):  # one inlined copy of the limb (the v0 limb: a wearer's torque of 0 + 0.0)
         f_limb, m_refl = limb_load_v1(y, v, limb, cfg, tau_w if wearer else 0.0)
@@ -643,6 +647,7 @@ def integrate_period_chain(
         tau_w, st.reflex = wearer_torque(y, v, t0, dt, limb, cfg, st.reflex)
     ph = st.load_phasor
     fa = la = lb = lc = 0.0
+    q_in = 0.0
     if not exact:
         if k_period % PHASOR_RESEED_PERIODS == 0 or st.phasor_k != k_period:
             _seed_loads(sig, ph, t0, 0.5 * hs)
@@ -665,10 +670,11 @@ def integrate_period_chain(
                     fa, la, lb, lc = _loads_exact(sig, t + h, r0, r1, r2)
             elif q == 1 or q == 3 or (q == 0 and j == 0):  # the period's start, then each next stage time
                 fa, la, lb, lc = _loads_now(sig, ph, r0, r1, r2, q != 0)
+            if q != 2:  # stages 2 and 3 share their time (mid-step), so their opening
+                q_in = _flow_opening(s + h, st, u, stuck, act, cfg)
             ky, kv, ka, kb = _stage(
-                s + h, y if first else y + h * ky, v if first else v + h * kv,
-                p1 if first else p1 + h * ka, p2 if first else p2 + h * kb, st, u, stuck, cli, plant,
-                act, limb, cfg, fa, la, lb, lc, v1, k, wearer, tau_w,
+                y if first else y + h * ky, v if first else v + h * kv, p1 if first else p1 + h * ka,
+                p2 if first else p2 + h * kb, q_in, cli, plant, limb, cfg, fa, la, lb, lc, v1, k, wearer, tau_w,
             )  # fmt: skip
             w = 2.0 if q == 1 or q == 2 else 1.0
             sy = ky if first else sy + w * ky
