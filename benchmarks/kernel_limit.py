@@ -26,7 +26,14 @@ arccosine, the reward's logarithm). This script
    takes) and the sensor model (``sensing.measure``); the rest of the step (commands,
    delay buffer, faults, reference, reward, info) is the difference.
 
-6. with ``--asm``, compiles the ideal stepping loop afresh (no cache: about a minute) and
+6. times the ideal step's parts, each alone in a compiled loop over the same batch (the fault
+   schedule, the three uniform draws, the ideal integrator, the task's assessment with the
+   reference, the observation, the reward and termination, the copy into the info
+   columns) against the whole serial stepping loop, with and without info columns: the
+   difference is what no part accounts for alone (loads and stores of the records between
+   parts, the loop, the autoreset branch);
+
+7. with ``--asm``, compiles the ideal stepping loop afresh (no cache: about a minute) and
    counts its double-precision arithmetic instructions, scalar (``*sd``) against packed
    (``*pd``, several envs per instruction): whether the compiler vectorised any of it.
 
@@ -52,10 +59,14 @@ import exo_gym  # noqa: E402, F401
 from exo_gym.config import EnvConfig, make_config  # noqa: E402
 from exo_gym.disturbances import DISTURBANCE_NAMES  # noqa: E402
 from exo_gym.engine import Engine  # noqa: E402
-from exo_gym.plant import integrate_period_chain, land_gain, orifice_substeps  # noqa: E402
+from exo_gym.faults import fault_values  # noqa: E402
+from exo_gym.kernels import InfoColumns, _ideal_step_rows, _write_columns  # noqa: E402
+from exo_gym.plant import integrate_period, integrate_period_chain, land_gain, orifice_substeps  # noqa: E402
+from exo_gym.rng import STEP_STREAM, uniform  # noqa: E402
 from exo_gym.scenarios import RandomScenarioConfig  # noqa: E402
 from exo_gym.sensing import measure  # noqa: E402
 from exo_gym.signals import N_SINES, PHASOR_RESEED_PERIODS  # noqa: E402
+from exo_gym.task import assess, is_terminal, reward_of, write_observation  # noqa: E402
 
 LOADS = "loads' sin, cos afresh (4 a term per reseed)"
 REFERENCE = "reference's sin, cos afresh (4 a term per reseed)"
@@ -254,6 +265,116 @@ def vector_ops() -> None:
     )
 
 
+@nb.njit(error_model="numpy")
+def _part_faults(b, c, reps):  # pragma: no cover - compiled
+    s = 0.0
+    for r in range(reps):
+        for i in range(b.k.shape[0]):
+            h, d = fault_values(b.faults[i], (b.k[i] + r) * c.dt_s, c.delta_max)
+            s += h + d
+    return s
+
+
+@nb.njit(error_model="numpy")
+def _part_uniforms(b, c, reps):  # pragma: no cover - compiled
+    s = 0.0
+    for r in range(reps):
+        for i in range(b.k.shape[0]):
+            base = STEP_STREAM + 3 * (b.k[i] + r)
+            s += uniform(b.keys[i], base) + uniform(b.keys[i], base + 1) + uniform(b.keys[i], base + 2)
+    return s
+
+
+@nb.njit(error_model="numpy")
+def _part_integrator(b, c, reps):  # pragma: no cover - compiled
+    nsub = int(c.n_substeps)
+    for _ in range(reps):
+        for i in range(b.k.shape[0]):
+            k = b.k[i]
+            integrate_period(b.state[i], k, k * c.dt_s, c.dt_s, nsub, 0.0, b.plant[i], b.sig[i], 0.5, 0.5, 0.5, False)
+            b.k[i] += 1
+    return 0.0
+
+
+@nb.njit(error_model="numpy")
+def _part_assess(b, c, reps):  # pragma: no cover - compiled
+    s = 0.0
+    for _ in range(reps):
+        for i in range(b.k.shape[0]):
+            k = b.k[i]
+            s += assess(b.state[i], k, k * c.dt_s, b.sig[i], c, b.info[i])[3]
+            b.k[i] += 1
+    return s
+
+
+@nb.njit(error_model="numpy")
+def _part_observation(b, c, reps):  # pragma: no cover - compiled
+    for r in range(reps):
+        for i in range(b.k.shape[0]):
+            write_observation(b.obs[i], b.meas[i], 1e-4 * r, 0.0, 0.0, c)
+    return 0.0
+
+
+@nb.njit(error_model="numpy")
+def _part_reward(b, c, reps):  # pragma: no cover - compiled
+    for r in range(reps):
+        for i in range(b.k.shape[0]):
+            z = 1e-3 * ((i + r) % 1000)
+            b.reward[i] = reward_of(z, 0.3, c)
+            b.terminated[i] = is_terminal(z, False, c)
+    return 0.0
+
+
+@nb.njit(error_model="numpy")
+def _part_columns(b, cols, reps):  # pragma: no cover - compiled
+    for _ in range(reps):
+        _write_columns(0, b.k.shape[0], b, cols)
+    return 0.0
+
+
+def ideal_parts(n: int, seconds: float) -> None:
+    """The ideal step's parts alone against the whole serial stepping loop (item 6 of the module docstring)."""
+    e = Engine(n, EnvConfig())
+    e.reset(list(range(n)), np.random.default_rng(0))
+    b, c, cols = e.b, e.cfg[0], InfoColumns.empty(n)
+    none, action, pending = InfoColumns.empty(0), np.zeros(n), np.zeros(n, dtype=bool)
+
+    def loop(columns):
+        return lambda reps: [
+            _ideal_step_rows(0, n, pending, b, e.templates, e.cfg, action, columns) for _ in range(reps)
+        ]
+
+    parts = {
+        "fault schedule (h, delta)": lambda reps: _part_faults(b, c, reps),
+        "three uniform draws": lambda reps: _part_uniforms(b, c, reps),
+        "ideal integrator (2 RK4 substeps, the loads)": lambda reps: _part_integrator(b, c, reps),
+        "assessment (reference, rod angle, info)": lambda reps: _part_assess(b, c, reps),
+        "observation": lambda reps: _part_observation(b, c, reps),
+        "reward and termination": lambda reps: _part_reward(b, c, reps),
+        "copy into the info columns": lambda reps: _part_columns(b, cols, reps),
+        "whole stepping loop, no info columns": loop(none),
+        "whole stepping loop, with info columns": loop(cols),
+    }
+    for fn in parts.values():
+        fn(2)  # compile
+    reps = max(1, int(seconds * 1e9 / (500.0 * n) / 5))
+    times = {name: [] for name in parts}
+    for _ in range(5):  # alternating rounds, medians
+        for name, fn in parts.items():
+            t = time.perf_counter()
+            fn(reps)
+            times[name].append((time.perf_counter() - t) / (reps * n) * 1e9)
+    ns = {name: float(np.median(v)) for name, v in times.items()}
+    print(f"the ideal step by part (one thread, N = {n}; each part alone in a compiled loop, medians of 5)")
+    for name, v in ns.items():
+        print(f"  {name:56s}{v:8.0f} ns")
+    alone = sum(list(ns.values())[:6])
+    whole = ns["whole stepping loop, no info columns"]
+    print(
+        f"  the parts without the columns sum to {alone:.0f} ns; the loop's remaining {whole - alone:.0f} ns is no part"
+    )
+
+
 def pendulum_rate(seconds: float) -> float:
     env = gym.make("Pendulum-v1")
     env.reset(seed=0)
@@ -317,6 +438,7 @@ def main() -> None:
         f"memory: {per_env} bytes of per-env records ({per_env * e.n / 2**20:.1f} MiB at N = {e.n});"
         " a step reads or writes part of them"
     )
+    ideal_parts(a.n, a.seconds)
     if a.tier != "none":
         chain_breakdown(a.tier, a.n, a.seconds, pend)
 

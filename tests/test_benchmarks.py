@@ -38,6 +38,16 @@ def test_cold_start_rejects_a_folder_that_is_not_a_checkout(tmp_path):
     assert "Traceback" not in res.stderr
 
 
+def test_cold_start_rejects_an_empty_batch():
+    res = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "cold_start.py"), "--num-envs", "0"],
+        capture_output=True, text=True,
+    )  # fmt: skip
+    assert res.returncode == 2
+    assert "--num-envs must be >= 1, got 0" in res.stderr
+    assert "Traceback" not in res.stderr
+
+
 def test_compare_interval_holds_the_paired_median():
     compare = _load("compare")
     rng = random.Random(1)
