@@ -8,8 +8,8 @@ directory, so that numba's cache there is empty, and times in a child process ea
 * then, in the same process, the first reset and step of the native vector env on a tier
   (``--tier``, default ``ExoKneeEHA-Realistic-v1``; ``--num-envs``, default 8): what it
   compiles beyond the single env, and its next two steps (a batch of 256 envs or more
-  compiles the threaded loop there: the first call of each loop runs serially, the second
-  threaded);
+  compiles the threaded loop there: the first two calls of each loop run serially, the
+  third threaded);
 * a second child process on the same (now warm) cache: the same steps loaded from the cache;
 * in another fresh directory, the vector env on the tier alone (a user whose first call is
   ``gym.make_vec``).
@@ -92,7 +92,7 @@ def main() -> None:
     p.add_argument("--tier", default="exo_gym/ExoKneeEHA-Realistic-v1", help="env ID of the vector env's tier")
     p.add_argument(
         "--num-envs", type=int, default=8,
-        help="the vector env's batch (default 8); from 256 on, its second and third steps compile the threaded loops",
+        help="the vector env's batch (default 8); from 256 on, its third step compiles the threaded loop (steps 2-3 are timed)",
     )  # fmt: skip
     p.add_argument("--json", type=Path, help="write the figures here")
     a = p.parse_args()
