@@ -183,7 +183,7 @@ def _fault_windows(w, nmax, rc, key, c, effectiveness):  # pragma: no cover - co
 @nb.njit(cache=True, error_model="numpy")
 def draw_random(plant, sig, faults, rc, key):  # pragma: no cover - compiled
     """Overwrite template records with one draw of the ``random`` scenario."""
-    c = 0
+    c = np.int64(0)  # an int64, not a literal 0: every call compiles one uniform_in
     plant.mass_kg *= uniform_in(rc.mass_scale, key, c)
     plant.friction_n_s_per_m *= uniform_in(rc.friction_scale, key, c + 1)
     plant.bulk_modulus_pa *= uniform_in(rc.bulk_modulus_scale, key, c + 2)

@@ -426,7 +426,7 @@ def _sensor_fault(f, channel, mode, tc, key, c):  # pragma: no cover - compiled
 @nb.njit(cache=True, error_model="numpy")
 def _draw_v1(plant, act, sen, limb, tc, key):  # pragma: no cover - compiled
     """The v1 effects' draw (counters from V1_STREAM); the identity ranges reproduce the v0 records."""
-    c = V1_STREAM
+    c = np.int64(V1_STREAM)  # an int64, not a literal: every call compiles one uniform_in
     plant.supply_pressure_pa = uniform_in(tc.supply_pressure_pa, key, c)
     plant.tank_pressure_pa = uniform_in(tc.tank_pressure_pa, key, c + 1)
     plant.valve_gain_m3_per_s *= uniform_in(tc.valve_flow_scale, key, c + 2)
@@ -458,7 +458,7 @@ def _draw_v1(plant, act, sen, limb, tc, key):  # pragma: no cover - compiled
 def draw_tier(plant, act, sen, limb, faults, tc, key):  # pragma: no cover - compiled
     """Overwrite the chain, limb and tier-fault records with one draw of a tier (counters from TIER_STREAM)."""
     _draw_v1(plant, act, sen, limb, tc, key)
-    c = TIER_STREAM
+    c = np.int64(TIER_STREAM)  # an int64, not a literal: every call compiles one uniform_in
     act.valve_tau_s = uniform_in(tc.valve_tau_s, key, c)
     act.valve_rate_limit_fs_per_s = uniform_in(tc.valve_rate_limit_fs_per_s, key, c + 1)
     act.valve_deadband_frac = uniform_in(tc.valve_deadband_frac, key, c + 2)
