@@ -148,33 +148,31 @@ def _clip(v, lo, hi):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, inline="always")
-def _observe_row(i, b, c, u_cmd, u, h, d, hit, first, full):  # pragma: no cover - compiled
-    """Fill env i's info and observation at its current time; return |e| / k_c.
+def _observe_row(st, inf, k, sig, sen, faults, key, m, obs, c, u_cmd, u, h, d, hit, first, full):  # pragma: no cover
+    """Fill an env's info record ``inf``, sensed row ``m`` and observation row ``obs`` at period k; return |e| / k_c.
 
-    ``full`` is a compile-time constant (see :func:`_stepping_loop`).
+    ``full`` is a compile-time constant (see :func:`_stepping_loop`, also for why it takes
+    records and rows, not the batch).
     """
-    st = b.state[i]
-    inf = b.info[i]
-    t = b.k[i] * c.dt_s
-    y_ref, dy_ref, ddy_ref, z = assess(st, b.k[i], t, b.sig[i], c, inf)
+    t = k * c.dt_s
+    y_ref, dy_ref, ddy_ref, z = assess(st, k, t, sig, c, inf)
     inf.u_cmd = u_cmd
     inf.u = u
     inf.fault_h = h
     inf.fault_delta = d
     inf.hit_stop = 1.0 if hit else 0.0
-    m = b.meas[i]
     if full and st.chain != 0.0:
         # ``first`` is a compile-time constant here; as a float64 it does not make numba compile
         # :func:`measure` once per constant (it is a called function, compiled once)
         first_f = 1.0 if first else 0.0
-        lp, la, lb = measure(st, b.sen[i], b.faults[i], t, b.k[i], b.keys[i], c.dt_s, first_f != 0.0, m, c)
+        lp, la, lb = measure(st, sen, faults, t, k, key, c.dt_s, first_f != 0.0, m, c)
         inf.sensor_fault_position = lp
         inf.sensor_fault_pressure_bore = la
         inf.sensor_fault_pressure_rod = lb
     else:
         m[0], m[1], m[2], m[3] = st.y_m, st.v_m_s, st.p1_pa, st.p2_pa
     inf.y_p_measured = m[0]
-    write_observation(b.obs[i], m, y_ref, dy_ref, ddy_ref, c)
+    write_observation(obs, m, y_ref, dy_ref, ddy_ref, c)
     return z
 
 
@@ -217,14 +215,20 @@ def _draw_row(i, b, tpl, c, full):  # pragma: no cover - compiled
 def _observe_now(i, b, c):  # pragma: no cover - compiled
     """Fill env i's info and observation at its current time, without a step (reset, pinned state)."""
     h, d = fault_values(b.faults[i], b.k[i] * c.dt_s, c.delta_max)
-    _observe_row(i, b, c, 0.0, 0.0, h, d, False, True, True)
+    _observe_row(
+        b.state[i], b.info[i], b.k[i], b.sig[i], b.sen[i], b.faults[i], b.keys[i], b.meas[i], b.obs[i], c,
+        0.0, 0.0, h, d, False, True, True,
+    )  # fmt: skip
 
 
 @nb.njit(cache=True, inline="always")
 def _observe_now_ideal(i, b, c):  # pragma: no cover - compiled
     """:func:`_observe_now` for an env off the chain (``state.chain == 0``): no sensor model to compile."""
     h, d = fault_values(b.faults[i], b.k[i] * c.dt_s, c.delta_max)
-    _observe_row(i, b, c, 0.0, 0.0, h, d, False, True, False)
+    _observe_row(
+        b.state[i], b.info[i], b.k[i], b.sig[i], b.sen[i], b.faults[i], b.keys[i], b.meas[i], b.obs[i], c,
+        0.0, 0.0, h, d, False, True, False,
+    )  # fmt: skip
 
 
 @nb.njit(cache=True, inline="always")
@@ -274,17 +278,16 @@ def _begin_row_ideal(i, b, tpl, c):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, inline="always")
-def _chain_period(i, b, c, st, f, k, t0, dt, nsub, u_cmd, h, d, r0, r1, r2):  # pragma: no cover - compiled
-    """Env i's period on the realistic chain (command delay, valve, limb, v1 effects); return (u, hit)."""
-    u = h * delayed_command(st, b.act[i], u_cmd, k) + d
+def _chain_period(st, act, plant, limb, sig, inf, f, c, k, t0, dt, nsub, u_cmd, h, d, r0, r1, r2):  # pragma: no cover
+    """An env's period on the realistic chain (command delay, valve, limb, v1 effects); return (u, hit)."""
+    u = h * delayed_command(st, act, u_cmd, k) + d
     stuck = valve_stuck(f, t0)
     extra = leak_growth(f, t0)
     hit = integrate_period_chain(
-        st, k, t0, dt, nsub, u, stuck, extra, b.plant[i], b.act[i], b.limb[i], b.sig[i], c, r0, r1, r2,
-        c.exact_sines != 0.0,
-    )  # fmt: skip
-    b.info[i].fault_valve_stuck = 1.0 if stuck else 0.0
-    b.info[i].fault_leak_growth = extra
+        st, k, t0, dt, nsub, u, stuck, extra, plant, act, limb, sig, c, r0, r1, r2, c.exact_sines != 0.0
+    )
+    inf.fault_valve_stuck = 1.0 if stuck else 0.0
+    inf.fault_leak_growth = extra
     return u, hit
 
 
@@ -333,9 +336,10 @@ def _stepping_loop(full: bool, chain_only: bool):
     The loop also does the Gymnasium NEXT_STEP autoreset: an env with ``pending[i]`` starts
     its next episode through the reset loop of its variant instead of stepping (a plain step
     passes no pending env). Actions are finite. The period's code is written here, in the
-    loop's own body, not in an inlined function: the same code inlined one level deeper
-    (numba's ``inline="always"``) ran the ideal step 25-30 % slower (one thread, N = 1024,
-    alternating in one process).
+    loop's own body, and the inlined helpers it calls take an env's records and rows, never
+    the batch ``b`` (a tuple of 17 arrays): the same code in an inlined function taking the
+    batch ran the ideal step 25-30 % slower, and the observation's helper taking it cost
+    another 20-25 % (one thread, N = 1024, alternating in one process).
     """
 
     def rows(lo, hi, pending, b, tpl, cfg, action, cols):  # pragma: no cover - compiled
@@ -367,14 +371,70 @@ def _stepping_loop(full: bool, chain_only: bool):
             r1 = uniform(key, base + 1)
             r2 = uniform(key, base + 2)
             if chain_only:
-                u, hit = _chain_period(i, b, c, st, f, k, t0, dt, nsub, u_cmd, h, d, r0, r1, r2)
+                u, hit = _chain_period(
+                    st,
+                    b.act[i],
+                    b.plant[i],
+                    b.limb[i],
+                    b.sig[i],
+                    b.info[i],
+                    f,
+                    c,
+                    k,
+                    t0,
+                    dt,
+                    nsub,
+                    u_cmd,
+                    h,
+                    d,
+                    r0,
+                    r1,
+                    r2,
+                )
             elif full and st.chain != 0.0:
-                u, hit = _chain_period(i, b, c, st, f, k, t0, dt, nsub, u_cmd, h, d, r0, r1, r2)
+                u, hit = _chain_period(
+                    st,
+                    b.act[i],
+                    b.plant[i],
+                    b.limb[i],
+                    b.sig[i],
+                    b.info[i],
+                    f,
+                    c,
+                    k,
+                    t0,
+                    dt,
+                    nsub,
+                    u_cmd,
+                    h,
+                    d,
+                    r0,
+                    r1,
+                    r2,
+                )
             else:
                 u = h * u_cmd + d
                 hit = integrate_period(st, k, t0, dt, nsub, u, b.plant[i], b.sig[i], r0, r1, r2, exact)
             b.k[i] += 1
-            z = _observe_row(i, b, c, u_cmd, u, h, d, hit, False, full)
+            z = _observe_row(
+                st,
+                b.info[i],
+                k + 1,
+                b.sig[i],
+                b.sen[i],
+                f,
+                key,
+                b.meas[i],
+                b.obs[i],
+                c,
+                u_cmd,
+                u,
+                h,
+                d,
+                hit,
+                False,
+                full,
+            )
             b.reward[i] = reward_of(z, a, c)
             b.terminated[i] = is_terminal(z, hit, c)
             if b.info[i].nonfinite != 0.0:
