@@ -212,22 +212,16 @@ def _draw_row(i, b, tpl, c, full):  # pragma: no cover - compiled
 # chain's stepping loop). Results are the same bit for bit in every variant (the golden
 # trajectories, v1 tiers included); ``benchmarks/cold_start.py`` measures the first use.
 @nb.njit(cache=True, inline="always")
-def _observe_now(i, b, c):  # pragma: no cover - compiled
-    """Fill env i's info and observation at its current time, without a step (reset, pinned state)."""
+def _observe_now(i, b, c, full):  # pragma: no cover - compiled
+    """Fill env i's info and observation at its current time, without a step (reset, pinned state).
+
+    ``full`` is a compile-time constant: ``False`` for an env off the chain (``state.chain ==
+    0``), whose observation needs no sensor model (so none is compiled).
+    """
     h, d = fault_values(b.faults[i], b.k[i] * c.dt_s, c.delta_max)
     _observe_row(
         b.state[i], b.info[i], b.k[i], b.sig[i], b.sen[i], b.faults[i], b.keys[i], b.meas[i], b.obs[i], c,
-        0.0, 0.0, h, d, False, True, True,
-    )  # fmt: skip
-
-
-@nb.njit(cache=True, inline="always")
-def _observe_now_ideal(i, b, c):  # pragma: no cover - compiled
-    """:func:`_observe_now` for an env off the chain (``state.chain == 0``): no sensor model to compile."""
-    h, d = fault_values(b.faults[i], b.k[i] * c.dt_s, c.delta_max)
-    _observe_row(
-        b.state[i], b.info[i], b.k[i], b.sig[i], b.sen[i], b.faults[i], b.keys[i], b.meas[i], b.obs[i], c,
-        0.0, 0.0, h, d, False, True, False,
+        0.0, 0.0, h, d, False, True, full,
     )  # fmt: skip
 
 
@@ -254,7 +248,7 @@ def _start_row(i, b, c):  # pragma: no cover - compiled
 def _init_row(i, b, c):  # pragma: no cover - compiled
     """Start env i's drawn episode: the state on the reference, empty buffers, the first observation."""
     _start_row(i, b, c)
-    _observe_now(i, b, c)
+    _observe_now(i, b, c, True)
 
 
 @nb.njit(cache=True, inline="always")
@@ -274,7 +268,7 @@ def _begin_row_ideal(i, b, tpl, c):  # pragma: no cover - compiled
     """
     _draw_row(i, b, tpl, c, False)
     _start_row(i, b, c)
-    _observe_now_ideal(i, b, c)
+    _observe_now(i, b, c, False)
 
 
 @nb.njit(cache=True, inline="always")
@@ -370,71 +364,21 @@ def _stepping_loop(full: bool, chain_only: bool):
             r0 = uniform(key, base)
             r1 = uniform(key, base + 1)
             r2 = uniform(key, base + 2)
-            if chain_only:
+            # chain_only and full are constants: the chain loop keeps only the first branch, the
+            # ideal loop only the second
+            if chain_only or (full and st.chain != 0.0):
                 u, hit = _chain_period(
-                    st,
-                    b.act[i],
-                    b.plant[i],
-                    b.limb[i],
-                    b.sig[i],
-                    b.info[i],
-                    f,
-                    c,
-                    k,
-                    t0,
-                    dt,
-                    nsub,
-                    u_cmd,
-                    h,
-                    d,
-                    r0,
-                    r1,
-                    r2,
-                )
-            elif full and st.chain != 0.0:
-                u, hit = _chain_period(
-                    st,
-                    b.act[i],
-                    b.plant[i],
-                    b.limb[i],
-                    b.sig[i],
-                    b.info[i],
-                    f,
-                    c,
-                    k,
-                    t0,
-                    dt,
-                    nsub,
-                    u_cmd,
-                    h,
-                    d,
-                    r0,
-                    r1,
-                    r2,
-                )
+                    st, b.act[i], b.plant[i], b.limb[i], b.sig[i], b.info[i], f, c, k, t0, dt, nsub, u_cmd, h, d,
+                    r0, r1, r2,
+                )  # fmt: skip
             else:
                 u = h * u_cmd + d
                 hit = integrate_period(st, k, t0, dt, nsub, u, b.plant[i], b.sig[i], r0, r1, r2, exact)
             b.k[i] += 1
             z = _observe_row(
-                st,
-                b.info[i],
-                k + 1,
-                b.sig[i],
-                b.sen[i],
-                f,
-                key,
-                b.meas[i],
-                b.obs[i],
-                c,
-                u_cmd,
-                u,
-                h,
-                d,
-                hit,
-                False,
-                full,
-            )
+                st, b.info[i], k + 1, b.sig[i], b.sen[i], f, key, b.meas[i], b.obs[i], c, u_cmd, u, h, d, hit,
+                False, full,
+            )  # fmt: skip
             b.reward[i] = reward_of(z, a, c)
             b.terminated[i] = is_terminal(z, hit, c)
             if b.info[i].nonfinite != 0.0:
@@ -525,7 +469,7 @@ def _observe_rows(mask, b, cfg):  # pragma: no cover - compiled
     c = cfg[0]
     for i in range(b.k.shape[0]):
         if mask[i]:
-            _observe_now(i, b, c)
+            _observe_now(i, b, c, True)
 
 
 def _paper_templates(config: EnvConfig) -> np.ndarray:
