@@ -87,13 +87,19 @@ def phasor_restep(row, step, ph):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, inline="always")
+def _rotate(ph, k):  # pragma: no cover - compiled
+    """Move term k's (sin, cos) one grid step on: a complex multiply by its step rotation."""
+    sn, cs, ds, dc = ph[k, 0], ph[k, 1], ph[k, 2], ph[k, 3]
+    ph[k, 0] = sn * dc + cs * ds
+    ph[k, 1] = cs * dc - sn * ds
+
+
+@nb.njit(cache=True, inline="always")
 def phasor_advance(row, ph):  # pragma: no cover - compiled
     """Move a row's sinusoids one grid step on (see :func:`phasor_seed`)."""
     for k in range(N_SINES):
         if row[1 + 3 * k] != 0.0:
-            sn, cs, ds, dc = ph[k, 0], ph[k, 1], ph[k, 2], ph[k, 3]
-            ph[k, 0] = sn * dc + cs * ds
-            ph[k, 1] = cs * dc - sn * ds
+            _rotate(ph, k)
 
 
 @nb.njit(cache=True, inline="always")
@@ -129,9 +135,7 @@ def phasor_value(row, ph, r, advance=False):  # pragma: no cover - compiled
         a = row[1 + 3 * k]
         if a != 0.0:
             if advance:
-                sn, cs, ds, dc = ph[k, 0], ph[k, 1], ph[k, 2], ph[k, 3]
-                ph[k, 0] = sn * dc + cs * ds
-                ph[k, 1] = cs * dc - sn * ds
+                _rotate(ph, k)
             s += a * ph[k, 0]
     return s
 
