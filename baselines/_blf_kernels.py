@@ -12,7 +12,6 @@ from __future__ import annotations
 import math
 
 import numba as nb
-import numpy as np
 
 from baselines._model import input_for, model_loads, x3_terms
 from exo_gym._jit import BatchKernel
@@ -27,22 +26,24 @@ N_RBF = 11
 N_RBF_INPUTS = 5
 
 
-#: Parameters of the BLF law, one named record shared by the batch (filled in ``BLFController``).
+#: Parameters of the BLF law, one named record shared by the batch (filled in ``BLFController``),
+#: the RBF network's centres and inverse widths (controller units) among them.
 BLF_PARAMS_DTYPE = struct_dtype(
     {name: float for name in (
         "k1", "k2", "k3", "ko", "kc", "scale", "dt", "cm", "x3_mode", "w3", "adaptive", "epsilon", "eta0",
         "eta_min", "eta_max", "nn_leakage", "nn_gain", "mu2_dot", "mu1_dot", "zmax", "umax",
         "chain", "chain_tau", "chain_delay", "deadband", "limb_inertia", "mass", "l5", "l6", "l7", "offset",
         "state_obs", "p_lag_g",
-    )}
+    )} | {"centres": (float, (N_RBF, N_RBF_INPUTS)), "inv_widths": (float, (N_RBF_INPUTS,))}
 )  # fmt: skip
 #: Internal state of the BLF law per env: observer integrator L, eta_hat, previous mu2, u_c, x3-observer
-#: estimate, previous x3 and model prediction, an initialised flag, and the NN weights.
+#: estimate, previous x3 and model prediction, an initialised flag, the NN weights and the NN's
+#: activations at the last step.
 BLF_STATE_DTYPE = struct_dtype(
     {"l": float, "eta": float, "mu2": float, "uc": float, "d3": float, "x3": float, "model": float,
      "init": float, "psi": (float, (N_RBF,)), "uv": float, "tick": float,
      "u_hist": (float, (MAX_INPUT_DELAY_STEPS + 1,)), "yh": float, "vh": float, "bh": float, "ah": float,
-     "p1s": float, "p2s": float}
+     "p1s": float, "p2s": float, "omega": (float, (N_RBF,))}
 )  # fmt: skip
 
 #: x3-channel uncertainty handling: the paper's RBF NN, or a disturbance observer.
@@ -63,6 +64,7 @@ def _blf_reset_row(st, prm):  # pragma: no cover - compiled
     st.uv = 0.0
     st.tick = 0.0
     st.u_hist[:] = 0.0
+    st.omega[:] = 0.0
     st.yh = 0.0
     st.vh = 0.0
     st.bh = 0.0
@@ -70,7 +72,7 @@ def _blf_reset_row(st, prm):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, inline="always")
-def _blf_row(ob, st, prm, scale, shift, plant, loads, centres, inv_widths, out):  # pragma: no cover - compiled
+def _blf_row(ob, st, prm, scale, shift, plant, loads):  # pragma: no cover - compiled
     """One control step of one env; returns the normalised action in [-1, 1] (``loads``: :func:`model_loads`)."""
     s = prm.scale
     dt = prm.dt
@@ -137,6 +139,9 @@ def _blf_row(ob, st, prm, scale, shift, plant, loads, centres, inv_widths, out):
     comp = 0.0
     omega_val = 0.0
     if prm.x3_mode == 0.0:  # RBF NN, X = [x1, x2, e1, e2, mu2]
+        centres = prm.centres
+        inv_widths = prm.inv_widths
+        out = st.omega
         for j in range(N_RBF):
             d0 = (x1 - centres[j, 0]) * inv_widths[0]
             d1 = (x2 - centres[j, 1]) * inv_widths[1]
@@ -165,6 +170,7 @@ def _blf_row(ob, st, prm, scale, shift, plant, loads, centres, inv_widths, out):
     if prm.x3_mode == 0.0:
         xi = prm.nn_gain
         lam = prm.nn_leakage
+        out = st.omega
         for j in range(N_RBF):
             st.psi[j] += dt * xi * (out[j] * e3 - lam * st.psi[j])
     if prm.adaptive != 0.0:
@@ -241,23 +247,24 @@ def _chain_model(st, prm, g3, g4p, g4n, u_c, dt):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _blf_rows(lo, hi, obs, state, reset, prm, scale, shift, plant, sig0, centres, inv_widths, act):  # pragma: no cover
+def _blf_rows(lo, hi, obs, state, reset, prm, scale, shift, plant, sig0, act):  # pragma: no cover
+    # The row reads the NN's centres and widths and writes its activations through the records
+    # (``prm``, ``state[i]``), not through arrays passed in: an array argument of an inlined helper
+    # used inside its loops keeps an atomic reference-count pair per row, which the threads of the
+    # threaded twin contend for (the loop took 68 ns an env, 47 without).
     p = prm[0]
-    scratch = np.empty(N_RBF)
     loads = model_loads(sig0[0])
     for i in range(lo, hi):
         if reset[i]:
             _blf_reset_row(state[i], p)
-        act[i] = _blf_row(obs[i], state[i], p, scale, shift, plant[0], loads, centres, inv_widths, scratch)
+        act[i] = _blf_row(obs[i], state[i], p, scale, shift, plant[0], loads)
 
 
 @nb.njit(cache=True, parallel=True, error_model="numpy")
-def _blf_threaded(
-    n, chunks, obs, state, reset, prm, scale, shift, plant, sig0, centres, inv_widths, act
-):  # pragma: no cover
+def _blf_threaded(n, chunks, obs, state, reset, prm, scale, shift, plant, sig0, act):  # pragma: no cover
     for j in nb.prange(chunks):
         lo, hi = j * n // chunks, (j + 1) * n // chunks
-        _blf_rows(lo, hi, obs, state, reset, prm, scale, shift, plant, sig0, centres, inv_widths, act)
+        _blf_rows(lo, hi, obs, state, reset, prm, scale, shift, plant, sig0, act)
 
 
 _blf_kernel = BatchKernel(_blf_rows, _blf_threaded)

@@ -217,19 +217,19 @@ class BLFController(BatchController):
             "state_obs": o["state_observer_rad_s"],
             "p_lag_g": -math.expm1(-self.dt / o["pressure_lag_s"]) if o["pressure_lag_s"] > 0 else 0.0,
         }
+        # the NN works in controller units too: X scales with s (mu2 and x2 are lengths per time^k)
+        values["centres"] = centres * s
+        values["inv_widths"] = 1.0 / (widths * s)
         assert set(values) == set(BLF_PARAMS_DTYPE.names)
         for name, v in values.items():
             prm[0][name] = v
         self._prm = prm
-        # the NN works in controller units too: X scales with s (mu2 and x2 are lengths per time^k)
-        self._centres = centres * s
-        self._inv_widths = 1.0 / (widths * s)
         self.rbf_centres_si = centres
         self.rbf_widths_si = widths
 
     def _run(self, obs: np.ndarray, reset: np.ndarray) -> None:
         _blf_kernel(obs.shape[0], obs, self._state, reset, self._prm, self._scale, self._shift, self._plant, self._sig0,
-           self._centres, self._inv_widths, self._act)  # fmt: skip
+           self._act)  # fmt: skip
 
     @property
     def eta_hat(self) -> np.ndarray:
