@@ -193,7 +193,8 @@ def _chain_parts(b, c, reps):  # pragma: no cover - compiled
             t1 = time.perf_counter()
         for i in range(n):
             k = int(b.k[i]) | 1
-            measure(b.state[i], b.sen[i], b.faults[i], k * dt, k, b.keys[i], dt, False, b.meas[i], c)
+            r = measure(b.state[i], b.sen[i], b.faults[i], k * dt, k, b.keys[i], dt, False, c)
+            b.meas[i, 0], b.meas[i, 1], b.meas[i, 2], b.meas[i, 3] = r[0], r[1], r[2], r[3]
         with nb.objmode(t2="f8"):
             t2 = time.perf_counter()
         t_int += t1 - t0

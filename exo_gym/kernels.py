@@ -148,11 +148,13 @@ def _clip(v, lo, hi):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, inline="always")
-def _observe_row(st, inf, k, sig, sen, faults, key, m, obs, c, u_cmd, u, h, d, hit, first, full):  # pragma: no cover
-    """Fill an env's info record ``inf``, sensed row ``m`` and observation row ``obs`` at period k; return |e| / k_c.
+def _observe_row(st, inf, k, sig, sen, faults, key, c, u_cmd, u, h, d, hit, first, full):  # pragma: no cover
+    """Fill an env's info record ``inf`` at period k; return (|e| / k_c, sensed, ref).
 
-    ``full`` is a compile-time constant (see :func:`_stepping_loop`, also for why it takes
-    records and rows, not the batch).
+    ``sensed`` is the reading (y [m], dy/dt [m/s], P1 [Pa], P2 [Pa]) and ``ref`` the reference
+    (y_ref [m], dy_ref [m/s], ddy_ref [m/s^2]), which :func:`_store_observation` writes into the
+    env's rows. ``full`` is a compile-time constant (see :func:`_stepping_loop`, also for why it
+    takes records, not the batch).
     """
     t = k * c.dt_s
     y_ref, dy_ref, ddy_ref, z = assess(st, k, t, sig, c, inf)
@@ -165,110 +167,70 @@ def _observe_row(st, inf, k, sig, sen, faults, key, m, obs, c, u_cmd, u, h, d, h
         # ``first`` is a compile-time constant here; as a float64 it does not make numba compile
         # :func:`measure` once per constant (it is a called function, compiled once)
         first_f = 1.0 if first else 0.0
-        lp, la, lb = measure(st, sen, faults, t, k, key, c.dt_s, first_f != 0.0, m, c)
+        ys, vs, p1s, p2s, lp, la, lb = measure(st, sen, faults, t, k, key, c.dt_s, first_f != 0.0, c)
         inf.sensor_fault_position = lp
         inf.sensor_fault_pressure_bore = la
         inf.sensor_fault_pressure_rod = lb
     else:
-        m[0], m[1], m[2], m[3] = st.y_m, st.v_m_s, st.p1_pa, st.p2_pa
-    inf.y_p_measured = m[0]
-    write_observation(obs, m, y_ref, dy_ref, ddy_ref, c)
-    return z
+        ys, vs, p1s, p2s = st.y_m, st.v_m_s, st.p1_pa, st.p2_pa
+    inf.y_p_measured = ys
+    return z, (ys, vs, p1s, p2s), (y_ref, dy_ref, ddy_ref)
 
 
 @nb.njit(cache=True, inline="always")
-def _draw_row(i, b, tpl, c, full):  # pragma: no cover - compiled
-    """Copy the templates into env i's records and draw its episode; ``full`` as in :func:`_stepping_loop`.
+def _store_observation(meas, obs, sensed, ref, c):  # pragma: no cover - compiled
+    """Write an env's reading into its sensed row ``meas`` and its observation row ``obs``.
 
-    The ideal variant (``full`` a constant ``False``, for configurations without a tier) has no
-    tier draw; such a configuration's ``tier_draw`` is 0, so both variants write the same.
+    The loops take the two row views here, after the env's called functions (the chain's
+    integrator, the sensor model): a view that lives across such a call keeps an atomic
+    reference-count pair per env, which the threads of a threaded loop contend for.
     """
-    b.keys[i] = mix64(b.base_keys[i] ^ mix64(np.uint64(b.episodes[i])))
-    t = tpl[0]
-    b.plant[i] = t.plant
-    b.act[i] = t.act
-    b.sen[i] = t.sen
-    b.limb[i] = t.limb
-    b.sig[i] = t.sig
-    b.faults[i] = t.faults
-    if c.random_draw != 0.0:
-        draw_random(b.plant[i], b.sig[i], b.faults[i], t.rc, b.keys[i])
-    if full:
-        if c.tier_draw != 0.0:
-            draw_tier(b.plant[i], b.act[i], b.sen[i], b.limb[i], b.faults[i], t.tc, b.keys[i])
-    b.state[i].chain = c.tier_draw
+    meas[0], meas[1], meas[2], meas[3] = sensed
+    write_observation(obs, meas, ref[0], ref[1], ref[2], c)
 
 
-# Compile time. numba's IR inliner (``inline="always"``) re-types and copies a callee at each
-# call site, and each compiled function costs 0.5-1 s on its own, so the code is cut into as
-# few compiled functions as share work. The stepping loops inline the hot path of their
-# variant. The reset path of a start (draw, state, first observation) is inlined into the two
-# reset loops (:func:`_reset_rows`, :func:`_ideal_reset_rows`), which the stepping loops call
-# for an autoreset, one env at a time. Called functions, compiled once and shared: the draws
-# (``draw_random``, ``draw_tier`` and their helpers), the chain's integrator
-# (``integrate_period_chain``, whose RK4 stages are one loop) and the sensor model
-# (``measure``). A configuration without a tier compiles neither the tier's draws nor the
-# sensor model (the ideal reset loop), a tier's configuration not the ideal integrator (the
-# chain's stepping loop). Results are the same bit for bit in every variant (the golden
-# trajectories, v1 tiers included); ``benchmarks/cold_start.py`` measures the first use.
 @nb.njit(cache=True, inline="always")
-def _observe_now(i, b, c, full):  # pragma: no cover - compiled
-    """Fill env i's info and observation at its current time, without a step (reset, pinned state).
+def _observe_now(st, inf, k, sig, sen, faults, key, c, full):  # pragma: no cover - compiled
+    """Fill an env's info at period k without a step (reset, pinned state); return (sensed, ref).
 
     ``full`` is a compile-time constant: ``False`` for an env off the chain (``state.chain ==
     0``), whose observation needs no sensor model (so none is compiled).
     """
-    h, d = fault_values(b.faults[i], b.k[i] * c.dt_s, c.delta_max)
-    _observe_row(
-        b.state[i], b.info[i], b.k[i], b.sig[i], b.sen[i], b.faults[i], b.keys[i], b.meas[i], b.obs[i], c,
-        0.0, 0.0, h, d, False, True, full,
-    )  # fmt: skip
+    h, d = fault_values(faults, k * c.dt_s, c.delta_max)
+    _, sensed, ref = _observe_row(st, inf, k, sig, sen, faults, key, c, 0.0, 0.0, h, d, False, True, full)
+    return sensed, ref
 
 
 @nb.njit(cache=True, inline="always")
-def _start_row(i, b, c):  # pragma: no cover - compiled
-    """Env i's state on the reference and its buffers empty (the part of a start before the first observation)."""
-    b.k[i] = 0
-    st = b.state[i]
-    initial_state_on_reference(st, b.plant[i], b.limb[i], b.sig[i], c)
+def _draw_row(t, key, plant, act, sen, limb, sig, faults, st, c, full):  # pragma: no cover - compiled
+    """Draw an env's episode from its ``key`` into its records, which hold copies of the templates ``t``.
+
+    ``full`` as in :func:`_stepping_loop`: the ideal variant (``full`` a constant ``False``,
+    for configurations without a tier) has no tier draw; such a configuration's ``tier_draw``
+    is 0, so both variants write the same.
+    """
+    if c.random_draw != 0.0:
+        draw_random(plant, sig, faults, t.rc, key)
+    if full:
+        if c.tier_draw != 0.0:
+            draw_tier(plant, act, sen, limb, faults, t.tc, key)
+    st.chain = c.tier_draw
+
+
+@nb.njit(cache=True, inline="always")
+def _start_row(st, plant, limb, sig, inf, c):  # pragma: no cover - compiled
+    """An env's state on the reference and its buffers empty (the part of a start before the first observation)."""
+    initial_state_on_reference(st, plant, limb, sig, c)
     st.valve = 0.0
     st.valve_rate = 0.0
     st.u_hist[:] = 0.0
     st.v_est = st.v_m_s
     st.reflex = 0.0
-    inf = b.info[i]
     inf.fault_valve_stuck = 0.0
     inf.fault_leak_growth = 0.0
     inf.sensor_fault_position = 0.0
     inf.sensor_fault_pressure_bore = 0.0
     inf.sensor_fault_pressure_rod = 0.0
-
-
-@nb.njit(cache=True, inline="always")
-def _init_row(i, b, c):  # pragma: no cover - compiled
-    """Start env i's drawn episode: the state on the reference, empty buffers, the first observation."""
-    _start_row(i, b, c)
-    _observe_now(i, b, c, True)
-
-
-@nb.njit(cache=True, inline="always")
-def _begin_row(i, b, tpl, c):  # pragma: no cover - compiled
-    """Draw env i's episode from its key and episode counter, and start it."""
-    _draw_row(i, b, tpl, c, True)
-    _init_row(i, b, c)
-
-
-@nb.njit(cache=True, inline="always")
-def _begin_row_ideal(i, b, tpl, c):  # pragma: no cover - compiled
-    """:func:`_begin_row` for a configuration without a tier (``tier_draw == 0``): every env stays off the chain.
-
-    It writes what :func:`_begin_row` writes for such a configuration, bit for bit, without
-    the tier's draws and the sensor model, so a first env on the ideal plant compiles
-    neither (measured: ``benchmarks/cold_start.py``).
-    """
-    _draw_row(i, b, tpl, c, False)
-    _start_row(i, b, c)
-    _observe_now(i, b, c, False)
 
 
 @nb.njit(cache=True, inline="always")
@@ -316,6 +278,25 @@ def _write_columns(lo, hi, b, cols):  # pragma: no cover - compiled
 
 # --- compiled loops -----------------------------------------------------------------------------
 # Each batch loop is a serial ``*_rows(lo, hi, ...)`` and a threaded twin that runs it on chunks.
+#
+# Compile time. numba's IR inliner (``inline="always"``) re-types and copies a callee at each
+# call site, and each compiled function costs 0.5-1 s on its own, so the code is cut into as
+# few compiled functions as share work. The stepping loops inline the hot path of their
+# variant. The reset path of a start (draw, state, first observation) is inlined into the two
+# reset loops (:func:`_reset_rows`, :func:`_ideal_reset_rows`), which the stepping loops call
+# for an autoreset, one env at a time. Called functions, compiled once and shared: the draws
+# (``draw_random``, ``draw_tier`` and their helpers), the chain's integrator
+# (``integrate_period_chain``, whose RK4 stages are one loop) and the sensor model
+# (``measure``). A configuration without a tier compiles neither the tier's draws nor the
+# sensor model (the ideal reset loop), a tier's configuration not the ideal integrator (the
+# chain's stepping loop). Results are the same bit for bit in every variant (the golden
+# trajectories, v1 tiers included); ``benchmarks/cold_start.py`` measures the first use.
+#
+# Run time. Every loop writes its env's code in its own body and passes the inlined helpers an
+# env's records (``b.state[i]``, ...), never the batch ``b`` (a tuple of 17 arrays) and never a
+# row view (``b.obs[i]``) that lives across a called function: numba keeps an atomic
+# reference-count pair per env for each such argument, which the two threads of a threaded
+# loop contend for. The loops hold none (``tests/exo_gym/test_vector.py`` checks).
 def _stepping_loop(full: bool, chain_only: bool):
     """The serial stepping loop of one variant: every env of ``lo..hi-1`` one control period on.
 
@@ -330,10 +311,10 @@ def _stepping_loop(full: bool, chain_only: bool):
     The loop also does the Gymnasium NEXT_STEP autoreset: an env with ``pending[i]`` starts
     its next episode through the reset loop of its variant instead of stepping (a plain step
     passes no pending env). Actions are finite. The period's code is written here, in the
-    loop's own body, and the inlined helpers it calls take an env's records and rows, never
-    the batch ``b`` (a tuple of 17 arrays): the same code in an inlined function taking the
-    batch ran the ideal step 25-30 % slower, and the observation's helper taking it cost
-    another 20-25 % (one thread, N = 1024, alternating in one process).
+    loop's own body, and the inlined helpers it calls take an env's records, never the batch
+    ``b`` (a tuple of 17 arrays): the same code in an inlined function taking the batch ran the
+    ideal step 25-30 % slower, and the observation's helper taking it cost another 20-25 % (one
+    thread, N = 1024, alternating in one process). See also "Run time" above.
     """
 
     def rows(lo, hi, pending, b, tpl, cfg, action, cols):  # pragma: no cover - compiled
@@ -375,10 +356,10 @@ def _stepping_loop(full: bool, chain_only: bool):
                 u = h * u_cmd + d
                 hit = integrate_period(st, k, t0, dt, nsub, u, b.plant[i], b.sig[i], r0, r1, r2, exact)
             b.k[i] += 1
-            z = _observe_row(
-                st, b.info[i], k + 1, b.sig[i], b.sen[i], f, key, b.meas[i], b.obs[i], c, u_cmd, u, h, d, hit,
-                False, full,
-            )  # fmt: skip
+            z, sensed, ref = _observe_row(
+                st, b.info[i], k + 1, b.sig[i], b.sen[i], f, key, c, u_cmd, u, h, d, hit, False, full
+            )
+            _store_observation(b.meas[i], b.obs[i], sensed, ref, c)
             b.reward[i] = reward_of(z, a, c)
             b.terminated[i] = is_terminal(z, hit, c)
             if b.info[i].nonfinite != 0.0:
@@ -419,26 +400,47 @@ def _chain_step_threaded(n, chunks, pending, b, tpl, cfg, action, cols):  # prag
     return bad
 
 
-@nb.njit(cache=True, error_model="numpy")
-def _reset_rows(lo, hi, mask, b, tpl, cfg):  # pragma: no cover - compiled
-    c = cfg[0]
-    for i in range(lo, hi):
-        if mask[i]:
-            _begin_row(i, b, tpl, c)
+def _reset_loop(full: bool):
+    """The serial reset loop of one variant: every env of ``lo..hi-1`` with ``mask[i]`` starts its next episode.
+
+    A start draws the episode from the env's key and episode counter, puts the state on the
+    reference and takes the first observation. ``full`` as in :func:`_stepping_loop`: the
+    ideal variant, for a configuration without a tier (``tier_draw == 0``, every env off the
+    chain), writes the same bit for bit without the tier's draws and the sensor model, so a
+    first env on the ideal plant compiles neither (measured: ``benchmarks/cold_start.py``).
+    """
+
+    def rows(lo, hi, mask, b, tpl, cfg):  # pragma: no cover - compiled
+        c = cfg[0]
+        t = tpl[0]
+        for i in range(lo, hi):
+            if mask[i]:
+                key = mix64(b.base_keys[i] ^ mix64(np.uint64(b.episodes[i])))
+                b.keys[i] = key
+                b.plant[i] = t.plant
+                b.act[i] = t.act
+                b.sen[i] = t.sen
+                b.limb[i] = t.limb
+                b.sig[i] = t.sig
+                b.faults[i] = t.faults
+                st, inf = b.state[i], b.info[i]
+                _draw_row(t, key, b.plant[i], b.act[i], b.sen[i], b.limb[i], b.sig[i], b.faults[i], st, c, full)
+                b.k[i] = 0
+                _start_row(st, b.plant[i], b.limb[i], b.sig[i], inf, c)
+                sensed, ref = _observe_now(st, inf, b.k[i], b.sig[i], b.sen[i], b.faults[i], key, c, full)
+                _store_observation(b.meas[i], b.obs[i], sensed, ref, c)
+
+    return rows
+
+
+_reset_rows = nb.njit(cache=True, error_model="numpy")(_reset_loop(True))
+_ideal_reset_rows = nb.njit(cache=True, error_model="numpy")(_reset_loop(False))
 
 
 @nb.njit(cache=True, parallel=True, error_model="numpy")
 def _reset_threaded(n, chunks, mask, b, tpl, cfg):  # pragma: no cover - compiled
     for j in nb.prange(chunks):
         _reset_rows(j * n // chunks, (j + 1) * n // chunks, mask, b, tpl, cfg)
-
-
-@nb.njit(cache=True, error_model="numpy")
-def _ideal_reset_rows(lo, hi, mask, b, tpl, cfg):  # pragma: no cover - compiled
-    c = cfg[0]
-    for i in range(lo, hi):
-        if mask[i]:
-            _begin_row_ideal(i, b, tpl, c)
 
 
 @nb.njit(cache=True, parallel=True, error_model="numpy")
@@ -461,7 +463,11 @@ def _init_rows(mask, b, cfg):  # pragma: no cover - compiled
     c = cfg[0]
     for i in range(b.k.shape[0]):
         if mask[i]:
-            _init_row(i, b, c)
+            st, inf = b.state[i], b.info[i]
+            b.k[i] = 0
+            _start_row(st, b.plant[i], b.limb[i], b.sig[i], inf, c)
+            sensed, ref = _observe_now(st, inf, b.k[i], b.sig[i], b.sen[i], b.faults[i], b.keys[i], c, True)
+            _store_observation(b.meas[i], b.obs[i], sensed, ref, c)
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -469,7 +475,9 @@ def _observe_rows(mask, b, cfg):  # pragma: no cover - compiled
     c = cfg[0]
     for i in range(b.k.shape[0]):
         if mask[i]:
-            _observe_now(i, b, c, True)
+            st = b.state[i]
+            sensed, ref = _observe_now(st, b.info[i], b.k[i], b.sig[i], b.sen[i], b.faults[i], b.keys[i], c, True)
+            _store_observation(b.meas[i], b.obs[i], sensed, ref, c)
 
 
 def _paper_templates(config: EnvConfig) -> np.ndarray:

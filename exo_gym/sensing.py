@@ -78,10 +78,13 @@ def _encoder_rod(y, sen, key, counter, cfg):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, error_model="numpy")
-def measure(st, sen, f, t, k, key, dt, first, meas, cfg):  # pragma: no cover - compiled
-    """Sense the state record ``st`` at time t (period index k); write the delayed reading into ``meas``.
+def measure(st, sen, f, t, k, key, dt, first, cfg):  # pragma: no cover - compiled
+    """Sense the state record ``st`` at time t (period index k).
 
-    Returns the label bits of the three channels' active sensor faults (position, P1, P2).
+    Returns the delayed reading (y [m], dy/dt [m/s], P1 [Pa], P2 [Pa]) and the label bits of
+    the three channels' active sensor faults (position, P1, P2). It returns the reading rather
+    than writing into a row of the caller's array: an array passed to a called function keeps
+    an atomic reference-count pair per env in the stepping loop, which its threads contend for.
     """
     base = SENSOR_STREAM + 8 * k
     po, pfz, pdr, lp = sensor_fault(f.position_bias, f.position_drift, f.position_freeze, f.position_dropout, t)
@@ -135,6 +138,4 @@ def measure(st, sen, f, t, k, key, dt, first, meas, cfg):  # pragma: no cover - 
     row = k % n
     hist[row, 0], hist[row, 1], hist[row, 2], hist[row, 3] = ys, vs, p1s, p2s
     old = (k - d) % n  # before k = d this slot still holds the first reading (n > d)
-    for j in range(4):
-        meas[j] = hist[old, j]
-    return lp, la, lb
+    return hist[old, 0], hist[old, 1], hist[old, 2], hist[old, 3], lp, la, lb

@@ -91,7 +91,9 @@ def _wearer(y, v, t, dt, limb, cfg, reflex):  # pragma: no cover - compiled
 
 @nb.njit(cache=True)
 def _measure(st, sen, f, t, k, key, dt, first, meas, cfg):  # pragma: no cover - compiled
-    return measure(st[0], sen[0], f[0], t, k, key, dt, first, meas, cfg[0])
+    r = measure(st[0], sen[0], f[0], t, k, key, dt, first, cfg[0])
+    meas[0], meas[1], meas[2], meas[3] = r[0], r[1], r[2], r[3]
+    return r[4], r[5], r[6]
 
 
 def phi(dp: float, p_tr: float) -> float:
