@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import numba as nb
 import numpy as np
 
 from baselines._model import ZERO_SIGNALS, observation_affine
@@ -25,6 +26,20 @@ def _finite(name: str, value: Any, *, positive: bool = False, nonnegative: bool 
     if nonnegative and v < 0:
         raise ValueError(f"{name} must be non-negative, got {value!r}")
     return v
+
+
+@nb.njit(cache=True, fastmath={"reassoc"})
+def _sum_of(x):  # pragma: no cover - compiled
+    """The sum of a 2-D array's entries in float64, in any order (vectorised): finite iff every entry is.
+
+    Only reassociation is allowed, so a NaN or an infinity still makes the sum non-finite;
+    only an overflow of finite float64 entries (never of float32 ones) does too.
+    """
+    flat = x.ravel()  # a view of a C-contiguous array, else a copy
+    s = 0.0
+    for k in range(flat.shape[0]):  # indexed: LLVM vectorises this loop, not the array iterator
+        s += flat[k]
+    return s
 
 
 def exo_env(env: Any) -> Any:
@@ -102,8 +117,9 @@ class BatchController:
             obs = obs.astype(np.float64)
         n = obs.shape[0]
         # fast path: a finite sum means every entry is finite (an overflow to inf only sends
-        # us to the exact row test); isfinite(...).all(axis=1) alone costs ~17 ns per env
-        if not np.isfinite(obs.sum()):
+        # us to the exact row test); isfinite(...).all(axis=1) alone costs ~17 ns per env, numpy's
+        # sum 3-6 us at N = 1024 (float32), the compiled one 1.3 us
+        if not math.isfinite(_sum_of(obs)):
             finite = np.isfinite(obs).all(axis=1)
             if not finite.all():
                 bad = np.flatnonzero(~finite)

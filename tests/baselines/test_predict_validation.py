@@ -52,6 +52,22 @@ def test_huge_finite_observations_are_accepted():
     assert a.shape == (2, 1) and np.isfinite(a).all()
 
 
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_a_non_finite_entry_of_a_strided_view_is_refused(dtype):
+    """The fast test reads a non-contiguous batch (every other row of a larger array) entry by entry too."""
+    env = gym.make(exo_gym.ENV_ID)
+    obs, _ = env.reset(seed=1)
+    big = np.tile(obs.astype(dtype), (6, 2))[:, :8]  # rows of 16 entries, of which the view keeps 8
+    view = big[::2]
+    assert not view.flags.c_contiguous
+    ctrl = make_controller("blf-ftc", env)
+    a, _ = ctrl.predict(view)
+    assert a.shape == (3, 1)
+    big[4, 5] = np.nan
+    with pytest.raises(ValueError, match=r"rows \[2\]"):
+        ctrl.predict(view)
+
+
 @pytest.mark.parametrize("name", CONTROLLERS)
 def test_float32_and_float64_observations_give_the_same_bits(name):
     """float32 observations reach the compiled loop as they are; widening them first changes nothing."""
