@@ -62,9 +62,13 @@ def uniform_in(lo_hi, key, c):  # pragma: no cover - compiled
     return lo_hi[0] + (lo_hi[1] - lo_hi[0]) * uniform(key, c)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, error_model="numpy")
 def normal(key, counter):  # pragma: no cover - compiled
-    """Standard normal from elements ``counter`` and ``counter + 1`` (Box-Muller, cosine branch)."""
+    """Standard normal from elements ``counter`` and ``counter + 1`` (Box-Muller, cosine branch).
+
+    A called function, not inlined: the sensor model draws four Gaussians at four call sites,
+    and each inlined copy cost its compilation about 0.1 s.
+    """
     u1 = 1.0 - uniform(key, counter)  # (0, 1]: the log is finite
     u2 = uniform(key, counter + 1)
     return math.sqrt(-2.0 * math.log(u1)) * math.cos(2.0 * math.pi * u2)
