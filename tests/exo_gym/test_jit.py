@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import gc
+
 import numba as nb
 import numpy as np
+import pytest
 
 from exo_gym import _jit
 from exo_gym._jit import PROBE_EVERY, PROBE_MAX, WINDOW, BatchKernel, _Choice
@@ -160,3 +163,23 @@ def test_a_first_call_that_compiles_prints_one_line_and_a_fast_one_nothing(monke
             time.sleep(0.3)  # a call that compiles
     err = capsys.readouterr().err
     assert err.count("compiling the numba kernels on first use") == 1 and err.count("\n") == 1
+
+
+def test_the_collector_is_paused_for_a_compiling_call_and_restored_after_it():
+    assert gc.isenabled()
+    with _jit.compilation_notice():
+        assert not gc.isenabled()
+        with _jit.compilation_notice():  # nested: the inner one leaves the outer one's pause
+            assert not gc.isenabled()
+        assert not gc.isenabled()
+    assert gc.isenabled()
+    with pytest.raises(RuntimeError), _jit.compilation_notice():
+        raise RuntimeError("a failed compile")
+    assert gc.isenabled()
+    gc.disable()  # a process that keeps the collector off keeps it off
+    try:
+        with _jit.compilation_notice():
+            pass
+        assert not gc.isenabled()
+    finally:
+        gc.enable()
