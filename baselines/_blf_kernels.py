@@ -37,13 +37,12 @@ BLF_PARAMS_DTYPE = struct_dtype(
     )} | {"centres": (float, (N_RBF, N_RBF_INPUTS)), "inv_widths": (float, (N_RBF_INPUTS,))}
 )  # fmt: skip
 #: Internal state of the BLF law per env: observer integrator L, eta_hat, previous mu2, u_c, x3-observer
-#: estimate, previous x3 and model prediction, an initialised flag, the NN weights and the NN's
-#: activations at the last step.
+#: estimate, previous x3 and model prediction, an initialised flag, and the NN weights.
 BLF_STATE_DTYPE = struct_dtype(
     {"l": float, "eta": float, "mu2": float, "uc": float, "d3": float, "x3": float, "model": float,
      "init": float, "psi": (float, (N_RBF,)), "uv": float, "tick": float,
      "u_hist": (float, (MAX_INPUT_DELAY_STEPS + 1,)), "yh": float, "vh": float, "bh": float, "ah": float,
-     "p1s": float, "p2s": float, "omega": (float, (N_RBF,))}
+     "p1s": float, "p2s": float}
 )  # fmt: skip
 
 #: x3-channel uncertainty handling: the paper's RBF NN, or a disturbance observer.
@@ -64,7 +63,6 @@ def _blf_reset_row(st, prm):  # pragma: no cover - compiled
     st.uv = 0.0
     st.tick = 0.0
     st.u_hist[:] = 0.0
-    st.omega[:] = 0.0
     st.yh = 0.0
     st.vh = 0.0
     st.bh = 0.0
@@ -137,11 +135,13 @@ def _blf_row(ob, st, prm, scale, shift, plant, loads):  # pragma: no cover - com
     if prm.mu2_dot != 0.0 and not first:
         mu2dot = (mu2 - st.mu2) / dt
     comp = 0.0
-    omega_val = 0.0
     if prm.x3_mode == 0.0:  # RBF NN, X = [x1, x2, e1, e2, mu2]
+        # each weight's Euler update (at the current signals, like the other integrators below)
+        # follows its use in the same pass, so the activations need no buffer
         centres = prm.centres
         inv_widths = prm.inv_widths
-        out = st.omega
+        xi = prm.nn_gain
+        lam = prm.nn_leakage
         for j in range(N_RBF):
             d0 = (x1 - centres[j, 0]) * inv_widths[0]
             d1 = (x2 - centres[j, 1]) * inv_widths[1]
@@ -149,9 +149,8 @@ def _blf_row(ob, st, prm, scale, shift, plant, loads):  # pragma: no cover - com
             d3 = (e2 - centres[j, 3]) * inv_widths[3]
             d4 = (mu2 - centres[j, 4]) * inv_widths[4]
             om = math.exp(-(d0 * d0 + d1 * d1 + d2 * d2 + d3 * d3 + d4 * d4))
-            out[j] = om
             comp += st.psi[j] * om
-            omega_val += om
+            st.psi[j] += dt * xi * (om * e3 - lam * st.psi[j])
     else:  # disturbance observer on the x3 channel: D = dx3/dt - g3 - g4 u_c
         if not first:
             d_meas = (x3 - st.x3) / dt - st.model
@@ -167,12 +166,6 @@ def _blf_row(ob, st, prm, scale, shift, plant, loads):  # pragma: no cover - com
 
     # Euler updates of the integrators, evaluated at the current signals
     st.l += dt * (-ko * (x3 - cm * x2 - mu1dot + f_hat))
-    if prm.x3_mode == 0.0:
-        xi = prm.nn_gain
-        lam = prm.nn_leakage
-        out = st.omega
-        for j in range(N_RBF):
-            st.psi[j] += dt * xi * (out[j] * e3 - lam * st.psi[j])
     if prm.adaptive != 0.0:
         eta_new = st.eta + dt * (-e3 * gamma - prm.epsilon * st.eta)
         st.eta = min(prm.eta_max, max(prm.eta_min, eta_new))
@@ -248,10 +241,10 @@ def _chain_model(st, prm, g3, g4p, g4n, u_c, dt):  # pragma: no cover - compiled
 
 @nb.njit(cache=True, error_model="numpy")
 def _blf_rows(lo, hi, obs, state, reset, prm, scale, shift, plant, sig0, act):  # pragma: no cover
-    # The row reads the NN's centres and widths and writes its activations through the records
-    # (``prm``, ``state[i]``), not through arrays passed in: an array argument of an inlined helper
-    # used inside its loops keeps an atomic reference-count pair per row, which the threads of the
-    # threaded twin contend for (the loop took 68 ns an env, 47 without).
+    # The row reads the NN's centres and widths through the params record ``prm``, not through
+    # arrays passed in: an array argument of an inlined helper used inside its loops keeps an
+    # atomic reference-count pair per row, which the threads of the threaded twin contend for
+    # (the loop took 68 ns an env, 47 without).
     p = prm[0]
     loads = model_loads(sig0[0])
     for i in range(lo, hi):
