@@ -9,7 +9,7 @@ Prints env-steps per second of
   native env >= 20x faster at N = 1024);
 * the bare compiled kernel over a batch of 1024 (the ceiling);
 * the closed loop: native vector env driven by the batched BLF-FTC controller
-  (target >= 1e6);
+  (target >= 1e6), and its rate over the open loop's from alternating blocks (target >= 0.8);
 * the same for the realistic tier (sensing and actuation chain, limb);
 * two processes stepping the native vector env at N = 1024 at the same time (the
   normal case of parallel training runs or tuning workers), their sum against one
@@ -124,6 +124,51 @@ def closed_loop_rate(
     return n * n_envs / dt
 
 
+def closed_open_ratio(pairs: int, steps: int = 25) -> float | None:
+    """The closed loop's rate over the open loop's (random actions), N = 1024: median over alternating blocks.
+
+    Two vector envs in this process, one stepped with random actions (as :func:`vector_rate`),
+    one driven by the batched ``blf-ftc`` (as :func:`closed_loop_rate`), a block of ``steps``
+    steps each in turn; the ratio of each pair of neighbouring blocks, then the median. On a
+    machine whose speed drifts, the two rows measured one after the other (2 s each) do not
+    resolve this ratio; neighbouring blocks share the drift.
+    """
+    try:
+        from baselines import make_controller
+    except ImportError:
+        return None
+    n = 1024
+    open_env = gym.make_vec(exo_gym.ENV_ID, num_envs=n, vectorization_mode="vector_entry_point")
+    open_env.reset(seed=0)
+    actions = np.random.default_rng(0).uniform(-1, 1, (64, n, 1)).astype(np.float32)
+    loop_env = gym.make_vec(exo_gym.ENV_ID, num_envs=n, vectorization_mode="vector_entry_point")
+    ctrl = make_controller("blf-ftc", loop_env)
+    state = {"obs": loop_env.reset(seed=0)[0], "start": np.ones(n, dtype=bool), "pending": np.zeros(n, dtype=bool)}
+
+    def open_block(k: int) -> None:
+        for i in range(k):
+            open_env.step(actions[i & 63])
+
+    def closed_block(k: int) -> None:
+        o, start, pending = state["obs"], state["start"], state["pending"]
+        for _ in range(k):
+            a, _ = ctrl.predict(o, episode_start=start)
+            o, _, term, trunc, _ = loop_env.step(a)
+            start, pending = pending, term | trunc
+        state.update(obs=o, start=start, pending=pending)
+
+    open_block(5)
+    closed_block(5)
+    ratios = []
+    for _ in range(pairs):
+        t0 = time.perf_counter()
+        open_block(steps)
+        t1 = time.perf_counter()
+        closed_block(steps)
+        ratios.append((t1 - t0) / (time.perf_counter() - t1))
+    return float(np.median(ratios))
+
+
 def _vector_1024(seconds: float) -> float:
     venv = gym.make_vec(exo_gym.ENV_ID, num_envs=1024, vectorization_mode="vector_entry_point")
     return vector_rate(venv, seconds)
@@ -220,6 +265,10 @@ def main() -> None:
         "closed loop: native vector env + batched blf-ftc, N = 1024",
         closed_loop_rate(1024, sec),
         "(target >= 1,000,000)",
+    )
+    show(
+        "  ratio closed loop / open loop, alternating blocks (target >= 0.8)",
+        closed_open_ratio(10 if args.quick else 40),
     )
     real = single_env_rate(exo_gym.REALISTIC_ENV_ID, sec)
     show("realistic tier: single env, gym.make, random actions", real)
