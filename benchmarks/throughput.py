@@ -68,16 +68,21 @@ def single_env_rate(env_id: str, seconds: float, **kwargs) -> float:
     return n / dt
 
 
-def vector_rate(venv, seconds: float) -> float:
-    n_envs = venv.num_envs
+def _open_loop(venv):
+    """``run(n)``: n steps of ``venv`` (reset here) with pre-drawn uniform random actions."""
     venv.reset(seed=0)
-    rng = np.random.default_rng(0)
-    actions = rng.uniform(-1, 1, (64, n_envs, 1)).astype(np.float32)
+    actions = np.random.default_rng(0).uniform(-1, 1, (64, venv.num_envs, 1)).astype(np.float32)
 
     def run(n: int) -> None:
         for i in range(n):
             venv.step(actions[i & 63])
 
+    return run
+
+
+def vector_rate(venv, seconds: float) -> float:
+    n_envs = venv.num_envs
+    run = _open_loop(venv)
     run(3)
     n, dt = _timed(run, seconds)
     venv.close()
@@ -98,9 +103,8 @@ def kernel_rate(n_envs: int, seconds: float) -> float:
     return n * n_envs / dt
 
 
-def closed_loop_rate(
-    n_envs: int, seconds: float, controller: str = "blf-ftc", env_id: str = exo_gym.ENV_ID
-) -> float | None:
+def _closed_loop(n_envs: int, controller: str, env_id: str):
+    """``run(n)``: n steps of a new vector env driven by the batched ``controller``; None without baselines."""
     try:
         from baselines import make_controller
     except ImportError:
@@ -119,6 +123,15 @@ def closed_loop_rate(
             start, pending = pending, term | trunc
         state.update(obs=o, start=start, pending=pending)
 
+    return run
+
+
+def closed_loop_rate(
+    n_envs: int, seconds: float, controller: str = "blf-ftc", env_id: str = exo_gym.ENV_ID
+) -> float | None:
+    run = _closed_loop(n_envs, controller, env_id)
+    if run is None:
+        return None
     run(3)
     n, dt = _timed(run, seconds)
     return n * n_envs / dt
@@ -133,30 +146,10 @@ def closed_open_ratio(pairs: int, steps: int = 25) -> float | None:
     machine whose speed drifts, the two rows measured one after the other (2 s each) do not
     resolve this ratio; neighbouring blocks share the drift.
     """
-    try:
-        from baselines import make_controller
-    except ImportError:
+    closed_block = _closed_loop(1024, "blf-ftc", exo_gym.ENV_ID)
+    if closed_block is None:
         return None
-    n = 1024
-    open_env = gym.make_vec(exo_gym.ENV_ID, num_envs=n, vectorization_mode="vector_entry_point")
-    open_env.reset(seed=0)
-    actions = np.random.default_rng(0).uniform(-1, 1, (64, n, 1)).astype(np.float32)
-    loop_env = gym.make_vec(exo_gym.ENV_ID, num_envs=n, vectorization_mode="vector_entry_point")
-    ctrl = make_controller("blf-ftc", loop_env)
-    state = {"obs": loop_env.reset(seed=0)[0], "start": np.ones(n, dtype=bool), "pending": np.zeros(n, dtype=bool)}
-
-    def open_block(k: int) -> None:
-        for i in range(k):
-            open_env.step(actions[i & 63])
-
-    def closed_block(k: int) -> None:
-        o, start, pending = state["obs"], state["start"], state["pending"]
-        for _ in range(k):
-            a, _ = ctrl.predict(o, episode_start=start)
-            o, _, term, trunc, _ = loop_env.step(a)
-            start, pending = pending, term | trunc
-        state.update(obs=o, start=start, pending=pending)
-
+    open_block = _open_loop(gym.make_vec(exo_gym.ENV_ID, num_envs=1024, vectorization_mode="vector_entry_point"))
     open_block(5)
     closed_block(5)
     ratios = []
