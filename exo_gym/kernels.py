@@ -256,23 +256,26 @@ def _write_columns(lo, hi, b, cols):  # pragma: no cover - compiled
     for the ideal loop, one core).
 
     Entry by entry over the block's envs, after the block is stepped: each column is
-    written in one sequential run. Measured on one thread at N = 1024: 25-40 ns per env
-    this way, 30-95 written env by env (23 interleaved store streams).
+    written in one sequential run, over views of the block so that the indices count from
+    0 (from ``lo``, numba checked each index for a negative value: 15 instructions an entry
+    instead of 5). Measured on one thread at N = 1024: 23 ns per env this way (42 with the
+    indices from ``lo``), 30-95 written env by env (23 interleaved store streams).
     """
     if cols.real.shape[1] == 0:
         return
-    flat = b.info_flat
+    flat = b.info_flat[lo:hi]
+    m = hi - lo
     for j in range(_REAL_AT.shape[0]):
-        out, at = cols.real[j], _REAL_AT[j]
-        for i in range(lo, hi):
+        out, at = cols.real[j, lo:hi], _REAL_AT[j]
+        for i in range(m):
             out[i] = flat[i, at]
     for j in range(_FLAG_AT.shape[0]):
-        out, at = cols.flag[j], _FLAG_AT[j]
-        for i in range(lo, hi):
+        out, at = cols.flag[j, lo:hi], _FLAG_AT[j]
+        for i in range(m):
             out[i] = flat[i, at] != 0.0
     for j in range(_LABEL_AT.shape[0]):
-        out, at = cols.label[j], _LABEL_AT[j]
-        for i in range(lo, hi):
+        out, at = cols.label[j, lo:hi], _LABEL_AT[j]
+        for i in range(m):
             out[i] = int(flat[i, at])
 
 
