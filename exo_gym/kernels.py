@@ -248,7 +248,7 @@ def _chain_period(st, act, plant, limb, sig, inf, f, c, k, t0, dt, nsub, u_cmd, 
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _write_columns(lo, hi, b, cols):  # pragma: no cover - compiled
+def _write_columns(lo, hi, info_flat, cols):  # pragma: no cover - compiled
     """Copy the reported info entries of envs lo..hi-1 into ``cols`` (if it has columns).
 
     A called function (once per block of envs, so free at run time): inlined into the
@@ -263,20 +263,19 @@ def _write_columns(lo, hi, b, cols):  # pragma: no cover - compiled
     """
     if cols.real.shape[1] == 0:
         return
-    flat = b.info_flat[lo:hi]
-    m = hi - lo
+    lo, hi = np.uint64(lo), np.uint64(hi)  # unsigned indices: numba checks signed ones for a negative value
     for j in range(_REAL_AT.shape[0]):
-        out, at = cols.real[j, lo:hi], _REAL_AT[j]
-        for i in range(m):
-            out[i] = flat[i, at]
+        out, at = cols.real[j], _REAL_AT[j]
+        for i in range(lo, hi):
+            out[i] = info_flat[i, at]
     for j in range(_FLAG_AT.shape[0]):
-        out, at = cols.flag[j, lo:hi], _FLAG_AT[j]
-        for i in range(m):
-            out[i] = flat[i, at] != 0.0
+        out, at = cols.flag[j], _FLAG_AT[j]
+        for i in range(lo, hi):
+            out[i] = info_flat[i, at] != 0.0
     for j in range(_LABEL_AT.shape[0]):
-        out, at = cols.label[j, lo:hi], _LABEL_AT[j]
-        for i in range(m):
-            out[i] = int(flat[i, at])
+        out, at = cols.label[j], _LABEL_AT[j]
+        for i in range(lo, hi):
+            out[i] = int(info_flat[i, at])
 
 
 # --- compiled loops -----------------------------------------------------------------------------
@@ -367,7 +366,7 @@ def _stepping_loop(full: bool, chain_only: bool):
             b.terminated[i] = is_terminal(z, hit, c)
             if b.info[i].nonfinite != 0.0:
                 bad += 1
-        _write_columns(lo, hi, b, cols)
+        _write_columns(lo, hi, b.info_flat, cols)
         return bad
 
     return rows
