@@ -256,23 +256,25 @@ def _write_columns(lo, hi, info_flat, cols):  # pragma: no cover - compiled
     for the ideal loop, one core).
 
     Entry by entry over the block's envs, after the block is stepped: each column is
-    written in one sequential run, over views of the block so that the indices count from
-    0 (from ``lo``, numba checked each index for a negative value: 15 instructions an entry
-    instead of 5). Measured on one thread at N = 1024: 23 ns per env this way (42 with the
-    indices from ``lo``), 30-95 written env by env (23 interleaved store streams).
+    written in one sequential run. The indices are unsigned, because numba checks a signed
+    index for a negative value (15 instructions an entry instead of 5), and the column
+    loops' trip counts come from ``cols``, so that LLVM does not unroll them into 22 copies
+    (about 2.3 G instructions of a tier's first compilation). Measured on one thread at
+    N = 1024: 18-19 ns per env (42 with signed indices), 30-95 written env by env (23
+    interleaved store streams).
     """
     if cols.real.shape[1] == 0:
         return
     lo, hi = np.uint64(lo), np.uint64(hi)  # unsigned indices: numba checks signed ones for a negative value
-    for j in range(_REAL_AT.shape[0]):
+    for j in range(min(cols.real.shape[0], _REAL_AT.shape[0])):  # a trip count LLVM does not unroll
         out, at = cols.real[j], _REAL_AT[j]
         for i in range(lo, hi):
             out[i] = info_flat[i, at]
-    for j in range(_FLAG_AT.shape[0]):
+    for j in range(min(cols.flag.shape[0], _FLAG_AT.shape[0])):  # a trip count LLVM does not unroll
         out, at = cols.flag[j], _FLAG_AT[j]
         for i in range(lo, hi):
             out[i] = info_flat[i, at] != 0.0
-    for j in range(_LABEL_AT.shape[0]):
+    for j in range(min(cols.label.shape[0], _LABEL_AT.shape[0])):  # a trip count LLVM does not unroll
         out, at = cols.label[j], _LABEL_AT[j]
         for i in range(lo, hi):
             out[i] = int(info_flat[i, at])
