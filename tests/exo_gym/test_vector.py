@@ -329,3 +329,39 @@ def test_a_stepped_env_pickles_and_goes_on_identically():
     a = env.step(np.full(1, 0.3))
     b = twin.step(np.full(1, 0.3))
     assert np.array_equal(a[0], b[0]) and a[1] == b[1]
+
+
+def test_step_results_are_fresh_arrays_the_next_step_leaves_alone():
+    venv = gym.make_vec(exo_gym.ENV_ID, num_envs=3, vectorization_mode="vector_entry_point", max_episode_steps=4)
+    venv.reset(seed=0)
+    first = venv.step(np.zeros((3, 1)))
+    kept = [np.copy(x) for x in first[:4]]
+    for x in first[:4]:  # a user editing the returned arrays in place
+        x[...] = 0
+    second = venv.step(np.full((3, 1), 0.5))
+    for x, y in zip(first[:4], second[:4], strict=True):
+        assert not np.shares_memory(x, y)
+    assert not np.shares_memory(second[0], venv.unwrapped._engine.b.obs)
+    assert not np.array_equal(second[0], kept[0]), "the plant must have moved"
+    for _ in range(2):
+        *_, trunc, _ = venv.step(np.zeros((3, 1)))
+    assert trunc.all(), "the 4th step reaches max_episode_steps = 4"
+    obs, reward, term, trunc, _ = venv.step(np.zeros((3, 1)))  # NEXT_STEP: the autoreset step
+    assert not term.any() and not trunc.any() and np.array_equal(reward, np.zeros(3))
+    assert np.array_equal(venv.unwrapped._engine.b.k, np.zeros(3, dtype=np.int64))
+
+
+def test_a_non_finite_state_ends_its_episode_with_a_finite_observation():
+    venv = gym.make_vec(exo_gym.ENV_ID, num_envs=3, vectorization_mode="vector_entry_point")
+    venv.reset(seed=0)
+    e = venv.unwrapped._engine
+    e.b.state["v_m_s"][1] = np.nan  # as if the plant had blown up
+    obs, reward, term, trunc, info = venv.step(np.zeros((3, 1)))
+    assert term[1] and not term[0] and not term[2]
+    assert np.isfinite(obs).all() and np.isfinite(reward).all()
+    space = venv.single_observation_space
+    assert ((obs >= space.low) & (obs <= space.high)).all()
+    assert np.array_equal(obs, e.b.obs) and np.array_equal(term, e.b.terminated)
+    assert e.pending[1] and not e.pending[0]
+    obs, _, term, _, _ = venv.step(np.zeros((3, 1)))  # env 1 starts its next episode
+    assert not term.any() and e.b.k[1] == 0 and np.isfinite(e.b.state["v_m_s"]).all()
