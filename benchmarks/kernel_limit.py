@@ -329,7 +329,7 @@ def _part_reward(b, c, reps):  # pragma: no cover - compiled
 @nb.njit(error_model="numpy")
 def _part_columns(b, cols, reps):  # pragma: no cover - compiled
     for _ in range(reps):
-        _write_columns(0, b.k.shape[0], b, cols)
+        _write_columns(0, b.k.shape[0], b.info_flat, cols)
     return 0.0
 
 

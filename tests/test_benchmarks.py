@@ -8,6 +8,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -55,3 +57,15 @@ def test_compare_interval_holds_the_paired_median():
     x = [0.9, 0.95, 1.0, 1.02, 1.05, 1.1, 0.97, 1.01]
     med, lo, hi = compare._median_ci(x, rng)
     assert lo <= med <= hi and min(x) <= lo and hi <= max(x)
+
+
+@pytest.mark.slow
+def test_kernel_limit_runs_end_to_end_on_a_small_batch():
+    """Its compiled parts call the kernels' own functions: a signature they no longer match fails here."""
+    res = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "kernel_limit.py"), "--n", "8", "--seconds", "0.01"],
+        capture_output=True, text=True, timeout=900,
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr[-2000:]
+    for line in ("the ideal step by part", "copy into the info columns", "the chain's integrator"):
+        assert line in res.stdout, res.stdout
