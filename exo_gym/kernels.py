@@ -260,8 +260,9 @@ def _write_columns(lo, hi, info_flat, cols):  # pragma: no cover - compiled
     index for a negative value (15 instructions an entry instead of 5), and the column
     loops' trip counts come from ``cols``, so that LLVM does not unroll them into 22 copies
     (about 2.3 G instructions of a tier's first compilation). Measured on one thread at
-    N = 1024: 18-19 ns per env (42 with signed indices), 30-95 written env by env (23
-    interleaved store streams).
+    N = 1024, called from a compiled loop as the stepping loops call it, alternating: 28-30 ns
+    per env against 32-37 with signed indices; 30-95 written env by env (23 interleaved
+    store streams).
     """
     if cols.real.shape[1] == 0:
         return
