@@ -26,7 +26,7 @@ import numpy as np
 from gymnasium.utils import seeding
 
 from exo_gym._jit import BoundKernel
-from exo_gym._validate import as_seed, validate_action_single, validate_actions
+from exo_gym._validate import as_seed, validate_action_single, validate_actions, validate_actions_into
 from exo_gym.config import EnvConfig
 from exo_gym.kernels import (
     _FLAG_AT,
@@ -212,14 +212,16 @@ class Engine:
         self._actions[0] = action
         self._run(self._none_pending, self._no_columns)
 
-    def step_next_step(self, actions: np.ndarray) -> None:
+    def step_next_step(self, actions: Any) -> None:
         """Gymnasium NEXT_STEP autoreset: envs that ended at the previous step reset instead of stepping.
 
-        Also fills fresh info columns, which :meth:`info_arrays` then hands out.
+        ``actions`` is anything :func:`validate_actions` takes for this batch; it is checked
+        here, before anything changes (``ValueError``). Also fills fresh info columns, which
+        :meth:`info_arrays` then hands out.
         """
+        validate_actions_into(actions, self._actions)
         self._columns = None
         cols = InfoColumns.empty(self.n)
-        self._actions[:] = actions
         self._run(self.pending, cols)
         self._columns = cols
         self._update_truncation()

@@ -24,7 +24,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from exo_gym._validate import as_int, as_seed
-from exo_gym.engine import Engine, validate_actions
+from exo_gym.engine import Engine
 from exo_gym.env import ConfigView, check_render_mode, make_config
 
 __all__ = ["ExoKneeEHAVectorEnv", "check_batch_args", "seeds_for"]
@@ -111,5 +111,5 @@ class ExoKneeEHAVectorEnv(ConfigView, VectorEnv):
         if not self._ever_reset:
             raise ResetNeeded("Cannot call step() before calling reset()")
         e = self._engine
-        e.step_next_step(validate_actions(actions, self.num_envs))
+        e.step_next_step(actions)  # checks the actions before anything changes
         return e.b.obs.copy(), e.b.reward.copy(), e.b.terminated.copy(), e.truncated.copy(), e.info_arrays()

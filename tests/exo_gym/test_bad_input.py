@@ -595,3 +595,38 @@ def test_a_non_finite_state_terminates_only_its_own_env_in_a_vector_env():
     obs, reward, term, _, _ = venv.step(np.zeros(2))  # NEXT_STEP autoreset of env 0: a fresh, finite episode
     assert not term.any() and np.isfinite(obs).all()
     venv.close()
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("layout", ["column", "flat", "strided"])
+def test_the_vector_env_checks_float_actions_in_one_compiled_pass(dtype, layout):
+    from exo_gym._validate import validate_actions, validate_actions_into
+
+    base = np.array([[0.25], [-0.5], [0.125], [1.5]], dtype=dtype)
+    a = {"column": base, "flat": base[:, 0], "strided": np.repeat(base[:, 0], 2)[::2]}[layout]
+    out = np.full(4, np.nan)
+    validate_actions_into(a, out)
+    assert out.dtype == np.float64 and np.array_equal(out, validate_actions(a, 4))
+    for bad in (np.nan, np.inf, -np.inf):
+        b = a.copy()
+        b[2] = bad
+        with pytest.raises(ValueError, match="action must be finite"):
+            validate_actions_into(b, out)
+    with pytest.raises(ValueError, match=r"action must have shape \(4, 1\) or \(4,\)"):
+        validate_actions_into(a[:3], out)
+    validate_actions_into([0, 1, 2, 3], out)  # ints and lists: numpy's checks, the same result
+    assert np.array_equal(out, [0.0, 1.0, 2.0, 3.0])
+
+
+def test_a_refused_vector_step_changes_nothing():
+    from exo_gym.vector import ExoKneeEHAVectorEnv
+
+    venv = ExoKneeEHAVectorEnv(3)
+    venv.reset(seed=0)
+    venv.step(np.zeros((3, 1), dtype=np.float32))
+    e = venv._engine
+    before = (e.b.state.tobytes(), e.b.k.copy(), e.pending.copy(), e.info_arrays()["t"].copy())
+    with pytest.raises(ValueError, match="action must be finite"):
+        venv.step(np.array([[0.0], [np.nan], [0.0]], dtype=np.float32))
+    assert e.b.state.tobytes() == before[0] and np.array_equal(e.b.k, before[1])
+    assert np.array_equal(e.pending, before[2]) and np.array_equal(e.info_arrays()["t"], before[3])
