@@ -43,6 +43,7 @@ from exo_gym.kernels import (
     _paper_templates,
     _reset_all,
     _step_all,
+    mark_ends,
 )
 from exo_gym.options import RESET_OPTIONS, prepare_options
 from exo_gym.task import INFO_BOOL, INFO_DTYPE, INFO_FIELDS, INFO_INT, INFO_KEYS, INFO_REAL, N_OBS
@@ -60,6 +61,10 @@ _COLUMN_OF: tuple[tuple[str, str, int], ...] = tuple(
     else (key, "real", INFO_REAL.index(key))
     for key in INFO_KEYS
 )  # fmt: skip
+
+
+#: The horizon of an engine without truncation (``max_episode_steps=None``): never reached.
+_NO_LIMIT = np.iinfo(np.int64).max
 
 
 def _seed_rng(seed: Any) -> np.random.Generator:
@@ -224,8 +229,8 @@ class Engine:
         cols = InfoColumns.empty(self.n)
         self._run(self.pending, cols)
         self._columns = cols
-        self._update_truncation()
-        np.logical_or(self.b.terminated, self.truncated, out=self.pending)
+        limit = _NO_LIMIT if self.max_episode_steps is None else self.max_episode_steps
+        mark_ends(self.b.k, limit, self.b.terminated, self.truncated, self.pending)
 
     def _run(self, pending: np.ndarray, cols: InfoColumns) -> None:
         """The stepping loop of the current path on ``self._actions``; envs in ``pending`` start their next episode instead."""

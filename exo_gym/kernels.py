@@ -43,7 +43,7 @@ from exo_gym.signals import N_SINES
 from exo_gym.task import INFO_BOOL, INFO_FIELDS, INFO_INT, INFO_REAL, assess, is_terminal, reward_of, write_observation
 from exo_gym.tiers import TIERS, draw_tier
 
-__all__ = ["STATE_DTYPE", "TEMPLATE_FIELDS", "Batch", "InfoColumns", "SameStep"]
+__all__ = ["STATE_DTYPE", "TEMPLATE_FIELDS", "Batch", "InfoColumns", "SameStep", "mark_ends"]
 
 #: Per-env dynamic state: plant, valve, command buffer, sensing filters and buffers. The
 #: fields every step reads (plant state, valve, the path flag ``chain``) come first, in one
@@ -279,6 +279,19 @@ def _write_columns(lo, hi, info_flat, cols):  # pragma: no cover - compiled
         out, at = cols.label[j], _LABEL_AT[j]
         for i in range(lo, hi):
             out[i] = int(info_flat[i, at])
+
+
+@nb.njit(cache=True, error_model="numpy")
+def mark_ends(k, limit, terminated, truncated, ended):  # pragma: no cover - compiled
+    """``truncated = k >= limit`` and ``ended = terminated | truncated``, in one pass over the envs.
+
+    Two numpy calls on the main thread right after the threaded stepping loop took 6-11 us of a
+    vector env's step at N = 1024, this pass 2-3 us (measured alternately in one process).
+    """
+    for i in range(k.shape[0]):
+        trunc = k[i] >= limit
+        truncated[i] = trunc
+        ended[i] = terminated[i] or trunc
 
 
 # --- compiled loops -----------------------------------------------------------------------------

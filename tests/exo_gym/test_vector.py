@@ -365,3 +365,19 @@ def test_a_non_finite_state_ends_its_episode_with_a_finite_observation():
     assert e.pending[1] and not e.pending[0]
     obs, _, term, _, _ = venv.step(np.zeros((3, 1)))  # env 1 starts its next episode
     assert not term.any() and e.b.k[1] == 0 and np.isfinite(e.b.state["v_m_s"]).all()
+
+
+def test_mark_ends_truncates_at_the_horizon_and_ends_terminated_or_truncated_envs():
+    from exo_gym.kernels import mark_ends
+
+    k = np.array([0, 3, 4, 5, 9], dtype=np.int64)
+    terminated = np.array([True, False, False, True, False])
+    truncated, ended = np.ones(5, dtype=bool), np.ones(5, dtype=bool)
+    mark_ends(k, 4, terminated, truncated, ended)
+    assert truncated.tolist() == [False, False, True, True, True]
+    assert ended.tolist() == [True, False, True, True, True]
+    mark_ends(k, np.iinfo(np.int64).max, terminated, truncated, ended)  # no horizon
+    assert not truncated.any() and ended.tolist() == terminated.tolist()
+    venv = gym.make_vec(exo_gym.ENV_ID, num_envs=2, vectorization_mode="vector_entry_point", max_episode_steps=None)
+    venv.reset(seed=0)
+    assert not venv.step(np.zeros((2, 1)))[3].any()
