@@ -4,7 +4,8 @@ Prints env-steps per second of
 
 * the single env through ``gym.make`` vs gymnasium's ``Pendulum-v1`` (issue 2 target:
   ratio >= 0.5), both with pre-drawn uniform random actions and reset on episode end;
-* the native vector env at N = 1, 64, 1024, 8192 (target at 1024: >= 2e6);
+* the native vector env at N = 1, 64, 1024, 8192 (target at 1024: >= 2e6), and at 1024 its
+  multiple of Pendulum-v1 from alternating blocks (target >= 100; the realistic tier's >= 50);
 * gymnasium's ``SyncVectorEnv`` over the single env at N = 64 and 1024 (target: the
   native env >= 20x faster at N = 1024);
 * the bare compiled kernel over a batch of 1024 (the ceiling);
@@ -162,6 +163,44 @@ def closed_open_ratio(pairs: int, steps: int = 25) -> float | None:
     return float(np.median(ratios))
 
 
+def pendulum_multiple(env_id: str, pairs: int, steps: int = 100, pendulum_steps: int = 2500) -> float:
+    """The vector env's rate at N = 1024 (random actions) over Pendulum-v1's: median over alternating blocks.
+
+    A block of ``steps`` steps of the vector env, then ``pendulum_steps`` steps of
+    ``gym.make("Pendulum-v1")`` (random actions, reset on episode end), in turn; the ratio of
+    each pair's rates, then the median. Pendulum-v1 is Python-bound and the vector env runs
+    compiled on 2 threads, so a machine's drift moves the two differently; neighbouring
+    blocks share it, where two rows measured seconds apart do not. Blocks of tens of
+    milliseconds each, so that the caches' refill after the other block is a small part.
+    """
+    venv = gym.make_vec(env_id, num_envs=1024, vectorization_mode="vector_entry_point")
+    vector_block = _open_loop(venv)
+    env = gym.make("Pendulum-v1")
+    env.reset(seed=0)
+    low, high = env.action_space.low, env.action_space.high
+    actions = np.random.default_rng(0).uniform(low, high, (pendulum_steps, *env.action_space.shape)).astype(np.float32)
+
+    def pendulum_block() -> None:
+        for a in actions:
+            _, _, term, trunc, _ = env.step(a)
+            if term or trunc:
+                env.reset()
+
+    vector_block(5)
+    pendulum_block()
+    ratios = []
+    for _ in range(pairs):
+        t0 = time.perf_counter()
+        vector_block(steps)
+        t1 = time.perf_counter()
+        pendulum_block()
+        t2 = time.perf_counter()
+        ratios.append((steps * 1024 / (t1 - t0)) / (pendulum_steps / (t2 - t1)))
+    venv.close()
+    env.close()
+    return float(np.median(ratios))
+
+
 def _vector_1024(seconds: float) -> float:
     venv = gym.make_vec(exo_gym.ENV_ID, num_envs=1024, vectorization_mode="vector_entry_point")
     return vector_rate(venv, seconds)
@@ -226,7 +265,8 @@ def main() -> None:
 
     def show(name: str, value: float | None, note: str = "") -> None:
         rows[name] = value
-        text = "n/a" if value is None else f"{value:14.2f}" if "ratio" in name else f"{value:14,.0f}"
+        plain = "ratio" in name or "multiple" in name
+        text = "n/a" if value is None else f"{value:14.2f}" if plain else f"{value:14,.0f}"
         print(f"{name:52s} {text:>14s}  {note}", flush=True)
 
     print(f"exo-gym {exo_gym.__version__}, python {platform.python_version()}, {platform.machine()}")
@@ -247,6 +287,10 @@ def main() -> None:
         venv = gym.make_vec(exo_gym.ENV_ID, num_envs=n, vectorization_mode="vector_entry_point")
         native[n] = vector_rate(venv, sec)
         show(f"native vector env, N = {n}", native[n], "(target >= 2,000,000)" if n == 1024 else "")
+    show(
+        "  multiple of Pendulum-v1, N = 1024, alternating blocks (target >= 100)",
+        pendulum_multiple(exo_gym.ENV_ID, 10 if args.quick else 40),
+    )
     sync = {}
     for n in (64, 1024):
         venv = gym.make_vec(exo_gym.ENV_ID, num_envs=n, vectorization_mode="sync")
@@ -268,6 +312,10 @@ def main() -> None:
     show("  ratio realistic / Pendulum", real / pend)
     venv = gym.make_vec(exo_gym.REALISTIC_ENV_ID, num_envs=1024, vectorization_mode="vector_entry_point")
     show("realistic tier: native vector env, N = 1024", vector_rate(venv, sec))
+    show(
+        "  multiple of Pendulum-v1, alternating blocks (target >= 50)",
+        pendulum_multiple(exo_gym.REALISTIC_ENV_ID, 10 if args.quick else 40, steps=33),
+    )
     show(
         "realistic tier: closed loop + batched blf-ftc, N = 1024",
         closed_loop_rate(1024, sec, env_id=exo_gym.REALISTIC_ENV_ID),
