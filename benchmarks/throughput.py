@@ -50,7 +50,8 @@ def _timed(fn, min_seconds: float) -> tuple[int, float]:
         n = max(2 * n, int(n * 1.2 * min_seconds / max(dt, 1e-6)))
 
 
-def single_env_rate(env_id: str, seconds: float, **kwargs) -> float:
+def _single_loop(env_id: str, **kwargs):
+    """``(env, run)``: ``run(n)`` steps a new ``gym.make(env_id)`` n times with pre-drawn uniform random actions, resetting on episode end."""
     env = gym.make(env_id, **kwargs)
     env.reset(seed=0)
     rng = np.random.default_rng(0)
@@ -63,6 +64,11 @@ def single_env_rate(env_id: str, seconds: float, **kwargs) -> float:
             if term or trunc:
                 env.reset()
 
+    return env, run
+
+
+def single_env_rate(env_id: str, seconds: float, **kwargs) -> float:
+    env, run = _single_loop(env_id, **kwargs)
     run(100)
     n, dt = _timed(run, seconds)
     env.close()
@@ -175,25 +181,15 @@ def pendulum_multiple(env_id: str, pairs: int, steps: int = 100, pendulum_steps:
     """
     venv = gym.make_vec(env_id, num_envs=1024, vectorization_mode="vector_entry_point")
     vector_block = _open_loop(venv)
-    env = gym.make("Pendulum-v1")
-    env.reset(seed=0)
-    low, high = env.action_space.low, env.action_space.high
-    actions = np.random.default_rng(0).uniform(low, high, (pendulum_steps, *env.action_space.shape)).astype(np.float32)
-
-    def pendulum_block() -> None:
-        for a in actions:
-            _, _, term, trunc, _ = env.step(a)
-            if term or trunc:
-                env.reset()
-
+    env, pendulum_block = _single_loop("Pendulum-v1")
     vector_block(5)
-    pendulum_block()
+    pendulum_block(pendulum_steps)
     ratios = []
     for _ in range(pairs):
         t0 = time.perf_counter()
         vector_block(steps)
         t1 = time.perf_counter()
-        pendulum_block()
+        pendulum_block(pendulum_steps)
         t2 = time.perf_counter()
         ratios.append((steps * 1024 / (t1 - t0)) / (pendulum_steps / (t2 - t1)))
     venv.close()

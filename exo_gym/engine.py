@@ -229,8 +229,7 @@ class Engine:
         cols = InfoColumns.empty(self.n)
         self._run(self.pending, cols)
         self._columns = cols
-        limit = _NO_LIMIT if self.max_episode_steps is None else self.max_episode_steps
-        mark_ends(self.b.k, limit, self.b.terminated, self.truncated, self.pending)
+        mark_ends(self.b.k, self._horizon(), self.b.terminated, self.truncated, self.pending)
 
     def _run(self, pending: np.ndarray, cols: InfoColumns) -> None:
         """The stepping loop of the current path on ``self._actions``; envs in ``pending`` start their next episode instead."""
@@ -269,13 +268,14 @@ class Engine:
         (_reset_all if self._tier else _ideal_reset_all)(self.n, mask, self.b, self.templates, self.cfg)
 
     def ended(self) -> np.ndarray:
-        """Envs whose episode ended at the last step (terminated or truncated)."""
-        self._update_truncation()
-        return self.b.terminated | self.truncated
+        """Envs whose episode ended at the last step (terminated or truncated), as a fresh array."""
+        ended = np.empty(self.n, dtype=bool)
+        mark_ends(self.b.k, self._horizon(), self.b.terminated, self.truncated, ended)
+        return ended
 
-    def _update_truncation(self) -> None:
-        if self.max_episode_steps is not None:
-            np.greater_equal(self.b.k, self.max_episode_steps, out=self.truncated)
+    def _horizon(self) -> int:
+        """The truncation horizon in steps as :func:`~exo_gym.kernels.mark_ends` takes it (none: never reached)."""
+        return _NO_LIMIT if self.max_episode_steps is None else self.max_episode_steps
 
     def _end_nonfinite(self) -> None:
         """End the episodes whose plant state became non-finite at this step (``info.nonfinite``).

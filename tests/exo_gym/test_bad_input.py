@@ -583,17 +583,27 @@ def test_a_non_finite_state_terminates_the_episode_with_a_finite_observation_and
     assert np.isfinite(env.step(np.zeros(1, np.float32))[0]).all()
 
 
-def test_a_non_finite_state_terminates_only_its_own_env_in_a_vector_env():
+@pytest.mark.parametrize("how", ["realistic limb", "ideal plant"])
+def test_a_non_finite_state_terminates_only_its_own_env_in_a_vector_env(how):
     from exo_gym.vector import ExoKneeEHAVectorEnv
 
-    venv = ExoKneeEHAVectorEnv(num_envs=2, scenario="realistic")
-    venv.reset(seed=[0, 1])
-    venv.reset(seed=[0, 1], options={"limb": _blow_up_limb(), "reset_mask": np.array([True, False])})
+    if how == "realistic limb":
+        venv = ExoKneeEHAVectorEnv(num_envs=2, scenario="realistic")
+        venv.reset(seed=[0, 1])
+        venv.reset(seed=[0, 1], options={"limb": _blow_up_limb(), "reset_mask": np.array([True, False])})
+    else:  # the ideal stepping loop: a velocity as if the plant had blown up
+        venv = ExoKneeEHAVectorEnv(num_envs=2)
+        venv.reset(seed=[0, 1])
+        venv._engine.b.state["v_m_s"][0] = np.nan
+    e = venv._engine
     obs, reward, term, trunc, _ = venv.step(np.zeros(2))
     assert term.tolist() == [True, False] and np.isfinite(obs).all() and np.isfinite(reward).all()
     assert ((obs >= venv.single_observation_space.low) & (obs <= venv.single_observation_space.high)).all()
+    assert np.array_equal(obs, e.b.obs) and np.array_equal(term, e.b.terminated)
+    assert e.pending.tolist() == [True, False]
     obs, reward, term, _, _ = venv.step(np.zeros(2))  # NEXT_STEP autoreset of env 0: a fresh, finite episode
-    assert not term.any() and np.isfinite(obs).all()
+    assert not term.any() and np.isfinite(obs).all() and e.b.k[0] == 0
+    assert np.isfinite(e.b.state["v_m_s"]).all()
     venv.close()
 
 

@@ -351,22 +351,6 @@ def test_step_results_are_fresh_arrays_the_next_step_leaves_alone():
     assert np.array_equal(venv.unwrapped._engine.b.k, np.zeros(3, dtype=np.int64))
 
 
-def test_a_non_finite_state_ends_its_episode_with_a_finite_observation():
-    venv = gym.make_vec(exo_gym.ENV_ID, num_envs=3, vectorization_mode="vector_entry_point")
-    venv.reset(seed=0)
-    e = venv.unwrapped._engine
-    e.b.state["v_m_s"][1] = np.nan  # as if the plant had blown up
-    obs, reward, term, trunc, info = venv.step(np.zeros((3, 1)))
-    assert term[1] and not term[0] and not term[2]
-    assert np.isfinite(obs).all() and np.isfinite(reward).all()
-    space = venv.single_observation_space
-    assert ((obs >= space.low) & (obs <= space.high)).all()
-    assert np.array_equal(obs, e.b.obs) and np.array_equal(term, e.b.terminated)
-    assert e.pending[1] and not e.pending[0]
-    obs, _, term, _, _ = venv.step(np.zeros((3, 1)))  # env 1 starts its next episode
-    assert not term.any() and e.b.k[1] == 0 and np.isfinite(e.b.state["v_m_s"]).all()
-
-
 def test_mark_ends_truncates_at_the_horizon_and_ends_terminated_or_truncated_envs():
     from exo_gym.kernels import mark_ends
 
