@@ -37,7 +37,12 @@ arccosine, the reward's logarithm). This script
    counts its double-precision arithmetic instructions, scalar (``*sd``) against packed
    (``*pd``, several envs per instruction): whether the compiler vectorised any of it.
 
-Usage: ``python benchmarks/kernel_limit.py [--n 1024] [--seconds 2] [--tier realistic|none] [--asm]``
+8. with ``--scaling SIZES``, measures what a second thread gives: first arithmetic alone (two
+   multiply-add chains per row, no memory traffic), then the ideal stepping loop, serial
+   against threaded on the same batch, at each batch size, next to the batch's records and
+   this CPU's caches: the step is bound by memory once the records outgrow the shared cache.
+
+Usage: ``python benchmarks/kernel_limit.py [--n 1024] [--seconds 2] [--tier realistic|none] [--asm | --scaling 256,1024,4096,16384]``
 (pin to one core: ``taskset -c 0``). Pendulum-v1's rate in the same process is printed as
 the yardstick.
 """
@@ -45,6 +50,7 @@ the yardstick.
 from __future__ import annotations
 
 import argparse
+import glob
 import math
 import os
 import time
@@ -60,7 +66,7 @@ from exo_gym.config import EnvConfig, make_config  # noqa: E402
 from exo_gym.disturbances import DISTURBANCE_NAMES  # noqa: E402
 from exo_gym.engine import Engine  # noqa: E402
 from exo_gym.faults import fault_values  # noqa: E402
-from exo_gym.kernels import InfoColumns, _ideal_step_rows, _write_columns  # noqa: E402
+from exo_gym.kernels import InfoColumns, _ideal_step_rows, _ideal_step_threaded, _write_columns  # noqa: E402
 from exo_gym.plant import integrate_period, integrate_period_chain, land_gain, orifice_substeps  # noqa: E402
 from exo_gym.rng import STEP_STREAM, uniform  # noqa: E402
 from exo_gym.scenarios import RandomScenarioConfig  # noqa: E402
@@ -376,6 +382,91 @@ def ideal_parts(n: int, seconds: float) -> None:
     )
 
 
+@nb.njit(nogil=True)
+def _chains_rows(lo, hi, x, out, reps):  # pragma: no cover - compiled
+    """Two dependent multiply-add chains per row: arithmetic with no memory traffic."""
+    for i in range(lo, hi):
+        a, b = x[i], 1.0
+        for _ in range(reps):
+            a = a * 0.999999 + 1e-7
+            b = b * 1.000001 - 1e-7 * a
+        out[i] = a + b
+
+
+@nb.njit(parallel=True)
+def _chains_threaded(n, chunks, x, out, reps):  # pragma: no cover - compiled
+    for j in nb.prange(chunks):
+        _chains_rows(j * n // chunks, (j + 1) * n // chunks, x, out, reps)
+
+
+def _cache_sizes() -> str:
+    """This CPU's L2 and L3 sizes as Linux reports them (sysfs), or an empty string."""
+    sizes = []
+    for d in sorted(glob.glob("/sys/devices/system/cpu/cpu0/cache/index*")):
+        try:
+            level, size, shared = (open(f"{d}/{f}").read().strip() for f in ("level", "size", "shared_cpu_list"))
+        except OSError:
+            continue
+        if level in ("2", "3"):
+            sizes.append(f"L{level} {size} (cpus {shared})")
+    return ", ".join(sizes)
+
+
+def thread_scaling(sizes: list[int], seconds: float) -> None:
+    """Serial against threaded (numba's threads, 8 chunks) in one process, alternating block by block.
+
+    First arithmetic alone (two multiply-add chains per row, no memory traffic): how much a
+    second thread can give on this machine. Then the ideal stepping loop on one batch of each
+    size, with random actions and the NEXT_STEP autoreset, the serial and the threaded loop
+    on the same engine, so both step the same records. The batch's per-env records against
+    the caches say when the step becomes bound by memory.
+    """
+    threads = nb.get_num_threads()
+    x = np.random.default_rng(0).random(1024)
+    out = np.empty_like(x)
+    _chains_rows(0, 1024, x, out, 10)
+    _chains_threaded(1024, 8, x, out, 10)
+    print(f"thread scaling: numba's {threads} threads ({nb.threading_layer()} layer); {_cache_sizes()}")
+    reps = max(10, int(2000 * seconds))
+    ser, thr = [], []
+    for _ in range(9):
+        t = time.perf_counter()
+        _chains_rows(0, 1024, x, out, reps)
+        ser.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        _chains_threaded(1024, 8, x, out, reps)
+        thr.append(time.perf_counter() - t)
+    print(f"  arithmetic alone (no memory traffic): {np.median(ser) / np.median(thr):.2f}x from {threads} threads")
+    print(
+        f"  {'ideal stepping loop':24s}{'records':>12s}{'serial ns/env':>15s}{'threaded ns/env':>17s}{'speed-up':>10s}"
+    )
+    for n in sizes:
+        e = Engine(n, EnvConfig())
+        e.reset(list(range(n)), np.random.default_rng(0))
+        b, tpl, cfg = e.b, e.templates, e.cfg
+        pend = np.zeros(n, dtype=bool)
+        cols = InfoColumns.empty(0)
+        acts = np.random.default_rng(0).uniform(-0.3, 0.3, (64, n))
+        per_env = sum(a.dtype.itemsize * (a.size // n) for a in b if a.size >= n)
+        steps = max(4, int(40960 * seconds / n))
+        times = ([], [])
+        for r in range(10):
+            for v in (0, 1):
+                t = time.perf_counter()
+                for k in range(steps):
+                    a = acts[(r * steps + k) & 63]
+                    if v:
+                        _ideal_step_threaded(n, 8, pend, b, tpl, cfg, a, cols)
+                    else:
+                        _ideal_step_rows(0, n, pend, b, tpl, cfg, a, cols)
+                    np.copyto(pend, b.terminated)
+                if r:  # the first round compiles and warms up
+                    times[v].append((time.perf_counter() - t) / (steps * n) * 1e9)
+        s_ns, t_ns = np.median(times[0]), np.median(times[1])
+        mib = per_env * n / 2**20
+        print(f"  {'N = ' + str(n):24s}{mib:9.1f} MiB{s_ns:15.0f}{t_ns:17.0f}{s_ns / t_ns:9.2f}x")
+
+
 def pendulum_rate(seconds: float) -> float:
     env = gym.make("Pendulum-v1")
     env.reset(seed=0)
@@ -395,9 +486,25 @@ def main() -> None:
     p.add_argument("--seconds", type=float, default=2.0, help="timing per figure (default 2)")
     p.add_argument("--tier", default="realistic", help="tier of the chain's breakdown, or 'none' (default realistic)")
     p.add_argument("--asm", action="store_true", help="only count the ideal loop's scalar and packed arithmetic")
+    p.add_argument(
+        "--scaling",
+        metavar="SIZES",
+        help="only measure serial against threaded stepping at these batch sizes (comma-separated, e.g. 256,1024,4096,16384)",
+    )
     a = p.parse_args()
     if a.asm:
         vector_ops()
+        return
+    if a.scaling is not None:
+        try:
+            sizes = [int(v) for v in a.scaling.split(",")]
+        except ValueError:
+            p.error(f"--scaling must be comma-separated batch sizes, got {a.scaling!r}")
+        if not sizes or min(sizes) < 1:
+            p.error(f"--scaling sizes must be >= 1, got {a.scaling!r}")
+        if not a.seconds > 0:
+            p.error(f"--seconds must be > 0, got {a.seconds}")
+        thread_scaling(sizes, a.seconds)
         return
     if a.n < 1:
         p.error(f"--n must be >= 1, got {a.n}")

@@ -69,3 +69,17 @@ def test_kernel_limit_runs_end_to_end_on_a_small_batch():
     assert res.returncode == 0, res.stderr[-2000:]
     for line in ("the ideal step by part", "copy into the info columns", "the chain's integrator"):
         assert line in res.stdout, res.stdout
+
+
+@pytest.mark.slow
+def test_kernel_limit_measures_thread_scaling_and_refuses_bad_sizes():
+    script = str(ROOT / "benchmarks" / "kernel_limit.py")
+    res = subprocess.run(
+        [sys.executable, script, "--scaling", "8,300", "--seconds", "0.01"], capture_output=True, text=True, timeout=900
+    )
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert "arithmetic alone (no memory traffic)" in res.stdout, res.stdout
+    assert "N = 8 " in res.stdout and "N = 300 " in res.stdout, res.stdout
+    for bad in ("0,8", "8,x", ""):
+        res = subprocess.run([sys.executable, script, "--scaling", bad], capture_output=True, text=True, timeout=120)
+        assert res.returncode == 2 and "--scaling" in res.stderr, (bad, res.stderr)
