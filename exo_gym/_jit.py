@@ -193,7 +193,7 @@ class BatchKernel:
             if self._ran[1]:
                 out = threaded(n, 4 * threads, *args)
             else:
-                with compilation_notice():
+                with compilation_notice(), _linked_code_as_compiled():
                     out = threaded(n, 4 * threads, *args)
         else:
             out = rows(0, n, *args) if self._serial_seen else self._first_serial(n, args, rows)
@@ -245,7 +245,7 @@ class BoundKernel:
         self._threaded = self._first_threaded
 
     def _first_threaded(self, n: int, chunks: int, *args):
-        with compilation_notice():
+        with compilation_notice(), _linked_code_as_compiled():
             out = self.kernel.threaded(n, chunks, *args)
         self._threaded = _entry_point(self.kernel.threaded, (n, chunks, *args))
         return out
@@ -253,6 +253,86 @@ class BoundKernel:
     def __call__(self, n: int, *args):
         """Run the loop over ``n`` rows (see :meth:`BatchKernel.__call__`)."""
         return self.kernel._run(n, args, self._rows, self._threaded)
+
+
+class _linked_code_as_compiled:  # noqa: N801 - used as a context manager, like contextlib's
+    """Around a threaded twin's first call: LLVM takes the linked serial loop's code as it was optimized.
+
+    numba links the code of every called function into the caller's LLVM module and runs
+    its full module optimization over the whole, linked code included. For a threaded twin
+    the linked code is the serial loop, already optimized when it was compiled, so about
+    half of the twin's first compilation optimized it a second time: 10.9 s against 5.5 s
+    for the ideal stepping loop's twin, 14.8 s against 7.1 s for the chain's (one process,
+    a slow hour). Inside this context the final module's full pass runs at level 0 (it
+    changes nothing), while the twin's own functions keep their level-3 function passes
+    and the module its inlining pass; the machine code is generated at the level numba
+    started with. Floating-point results do not depend on the optimization level (numba
+    does not enable fast-math here), so the twin agrees with the serial loop bit for bit
+    (tested), and it ran as fast as the usual twin: 1.000 x at N = 1024, 1.007 x at 256 on
+    the ideal loop, 0.95 x on the chain's (100 and 30 alternating rounds, one process). The
+    twin stays cachable on disk (a whole compilation at level 0 is not: it keeps
+    references to numba's dynamic globals).
+
+    numba's compiler lock is held throughout, so no other thread compiles while the pass
+    is lowered; an exception restores it. The pass is lowered only if numba's
+    ``CPUCodeLibrary._optimize_final_module`` has the expected source (numba 0.68), as
+    :mod:`exo_gym._numba_inline` checks its own; otherwise numba is left alone (correct,
+    only slower to compile).
+    """
+
+    __slots__ = ("_codegen",)
+
+    def __enter__(self) -> _linked_code_as_compiled:
+        _compiler_lock().acquire()
+        self._codegen = None
+        try:
+            codegen = _final_pass_codegen()
+            if codegen is not None:
+                full = codegen._module_pass_manager
+
+                def module_pass_manager(**kwargs):
+                    if kwargs.get("cost") is None:  # the full pass over the linked module
+                        kwargs["opt"] = 0
+                    return full(**kwargs)
+
+                codegen._module_pass_manager = module_pass_manager
+                self._codegen = codegen
+        except BaseException:
+            _compiler_lock().release()
+            raise
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._codegen is not None:
+            del self._codegen._module_pass_manager  # the class's method again
+        _compiler_lock().release()
+
+
+def _compiler_lock():
+    from numba.core.compiler_lock import global_compiler_lock
+
+    return global_compiler_lock
+
+
+_FULL_PASS = "mpm_full, mpb_full = self._codegen._module_pass_manager()"
+
+
+def _final_pass_codegen():
+    """The CPU codegen of numba, if its final module's full pass is built as expected (else None)."""
+    import inspect
+
+    from numba.core import codegen as cg
+    from numba.core.registry import cpu_target
+
+    try:
+        src = inspect.getsource(cg.CPUCodeLibrary._optimize_final_module)
+        builder = inspect.getsource(cg.CPUCodegen._pass_builder)
+    except (OSError, TypeError, AttributeError):  # no source available, or renamed
+        return None
+    if _FULL_PASS not in src or "kwargs.pop('opt', config.OPT)" not in builder:
+        return None
+    codegen = cpu_target.target_context.codegen()
+    return codegen if "_module_pass_manager" not in vars(codegen) else None
 
 
 #: A first call that takes longer than this prints :data:`_COMPILE_NOTICE` (numba compiling).

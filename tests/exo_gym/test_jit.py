@@ -144,6 +144,50 @@ def test_bound_kernel_compiles_the_threaded_twin_only_when_it_first_runs(monkeyp
         assert bound(n, x, out) == n and np.array_equal(out, 2.0 * x)
     assert len(_double_threaded.overloads) == 1
     assert bound._threaded == _double_threaded.overloads[next(iter(_double_threaded.overloads))].entry_point
+    # compiled with the final full pass lowered, it can still be cached on disk
+    assert not next(iter(_double_threaded.overloads.values())).library.has_dynamic_globals
+
+
+def test_a_threaded_twins_first_call_lowers_only_the_final_full_pass_under_the_compiler_lock(monkeypatch):
+    """Its first call sees the lowered full pass and holds the compiler lock; every other call, numba as it was."""
+    from numba.core.compiler_lock import global_compiler_lock
+
+    codegen = _jit._final_pass_codegen()
+    assert codegen is not None  # numba 0.68's source: the pass is lowered here
+    seen = []
+
+    class Fake:
+        def __init__(self, name):
+            self.name = name
+
+        def __call__(self, *args):
+            seen.append((self.name, "_module_pass_manager" in vars(codegen), global_compiler_lock.is_locked()))
+            return 0
+
+    monkeypatch.setattr(_jit, "_num_threads", 2)
+    monkeypatch.setattr(_jit.nb, "set_num_threads", lambda n: None)
+    k = BatchKernel(Fake("rows"), Fake("threaded"))
+    for _ in range(4):
+        k(1024)
+    threaded = [s for s in seen if s[0] == "threaded"]
+    assert threaded[0] == ("threaded", True, True)  # its first call compiles
+    assert len(threaded) >= 2 and all(s[1:] == (False, False) for s in threaded[1:])
+    assert all(s[1:] == (False, False) for s in seen if s[0] == "rows")
+    assert "_module_pass_manager" not in vars(codegen) and not global_compiler_lock.is_locked()
+
+
+def test_the_lowered_pass_is_the_full_one_only_and_is_restored_after_an_exception(monkeypatch):
+    from numba.core.compiler_lock import global_compiler_lock
+
+    codegen = _jit._final_pass_codegen()
+    calls = []
+    monkeypatch.setattr(type(codegen), "_module_pass_manager", lambda self, **kw: calls.append(kw))
+    with pytest.raises(RuntimeError, match="boom"), _jit._linked_code_as_compiled():
+        codegen._module_pass_manager()  # the full pass, as _optimize_final_module builds it
+        codegen._module_pass_manager(cost="cheap", opt=3)  # the inlining pass keeps its level
+        raise RuntimeError("boom")
+    assert calls == [{"opt": 0}, {"cost": "cheap", "opt": 3}]
+    assert "_module_pass_manager" not in vars(codegen) and not global_compiler_lock.is_locked()
 
 
 def test_a_first_call_that_compiles_prints_one_line_and_a_fast_one_nothing(monkeypatch, capsys):
