@@ -263,8 +263,8 @@ class _linked_code_as_compiled:  # noqa: N801 - used as a context manager, like 
     the linked code is the serial loop, already optimized when it was compiled, so about
     half of the twin's first compilation optimized it a second time: 10.9 s against 5.5 s
     for the ideal stepping loop's twin, 14.8 s against 7.1 s for the chain's (one process,
-    a slow hour). Inside this context the final module's full pass runs at level 0 (it
-    changes nothing), while the twin's own functions keep their level-3 function passes
+    a slow hour). Inside this context the final module's full pass runs at level 0 (so it
+    leaves the linked code as it was), while the twin's own functions keep their level-3 function passes
     and the module its inlining pass; the machine code is generated at the level numba
     started with. Floating-point results do not depend on the optimization level (numba
     does not enable fast-math here), so the twin agrees with the serial loop bit for bit
