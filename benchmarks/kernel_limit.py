@@ -54,6 +54,7 @@ import glob
 import math
 import os
 import time
+from pathlib import Path
 
 os.environ.setdefault("EXO_GYM_NUM_THREADS", "1")
 
@@ -399,12 +400,17 @@ def _chains_threaded(n, chunks, x, out, reps):  # pragma: no cover - compiled
         _chains_rows(j * n // chunks, (j + 1) * n // chunks, x, out, reps)
 
 
+def record_bytes(e: Engine) -> int:
+    """Bytes of per-env records an engine holds (every batch array with at least one entry per env)."""
+    return sum(a.dtype.itemsize * (a.size // e.n) for a in e.b if a.size >= e.n)
+
+
 def _cache_sizes() -> str:
     """This CPU's L2 and L3 sizes as Linux reports them (sysfs), or an empty string."""
     sizes = []
     for d in sorted(glob.glob("/sys/devices/system/cpu/cpu0/cache/index*")):
         try:
-            level, size, shared = (open(f"{d}/{f}").read().strip() for f in ("level", "size", "shared_cpu_list"))
+            level, size, shared = (Path(d, f).read_text().strip() for f in ("level", "size", "shared_cpu_list"))
         except OSError:
             continue
         if level in ("2", "3"):
@@ -447,7 +453,7 @@ def thread_scaling(sizes: list[int], seconds: float) -> None:
         pend = np.zeros(n, dtype=bool)
         cols = InfoColumns.empty(0)
         acts = np.random.default_rng(0).uniform(-0.3, 0.3, (64, n))
-        per_env = sum(a.dtype.itemsize * (a.size // n) for a in b if a.size >= n)
+        per_env = record_bytes(e)
         steps = max(4, int(40960 * seconds / n))
         times = ([], [])
         for r in range(10):
@@ -525,7 +531,7 @@ def main() -> None:
     total_est = sum(ns for _, _, ns in parts)
     other_est = total_est - parts[0][2]
     print(f"  {'all transcendentals':56s}{sum(c for _, c, _ in parts):8.1f}{total_est:15.0f}")
-    per_env = sum(e.b[j].dtype.itemsize * (e.b[j].size // e.n) for j in range(len(e.b)) if e.b[j].size >= e.n)
+    per_env = record_bytes(e)
     print(f"  {'rotations, loads and reference (4 multiplies, 2 adds each)':56s}{rotations:8.1f}{'':>15s}")
     print(f"measured: random scenario {full_ns:.0f} ns per env-step ({1e9 / full_ns / pend:.1f}x Pendulum-v1)")
     print(

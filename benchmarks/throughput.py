@@ -144,6 +144,18 @@ def closed_loop_rate(
     return n * n_envs / dt
 
 
+def _alternate(a, b, a_steps: int, b_steps: int, pairs: int) -> list[tuple[float, float]]:
+    """Seconds of ``a(a_steps)`` and of the ``b(b_steps)`` right after it, for each of ``pairs`` pairs."""
+    times = []
+    for _ in range(pairs):
+        t0 = time.perf_counter()
+        a(a_steps)
+        t1 = time.perf_counter()
+        b(b_steps)
+        times.append((t1 - t0, time.perf_counter() - t1))
+    return times
+
+
 def closed_open_ratio(pairs: int, steps: int = 25) -> float | None:
     """The closed loop's rate over the open loop's (random actions), N = 1024: median over alternating blocks.
 
@@ -159,14 +171,9 @@ def closed_open_ratio(pairs: int, steps: int = 25) -> float | None:
     open_block = _open_loop(gym.make_vec(exo_gym.ENV_ID, num_envs=1024, vectorization_mode="vector_entry_point"))
     open_block(5)
     closed_block(5)
-    ratios = []
-    for _ in range(pairs):
-        t0 = time.perf_counter()
-        open_block(steps)
-        t1 = time.perf_counter()
-        closed_block(steps)
-        ratios.append((t1 - t0) / (time.perf_counter() - t1))
-    return float(np.median(ratios))
+    return float(
+        np.median([t_open / t_closed for t_open, t_closed in _alternate(open_block, closed_block, steps, steps, pairs)])
+    )
 
 
 def pendulum_multiple(env_id: str, pairs: int, steps: int = 100, pendulum_steps: int = 2500) -> float:
@@ -184,14 +191,8 @@ def pendulum_multiple(env_id: str, pairs: int, steps: int = 100, pendulum_steps:
     env, pendulum_block = _single_loop("Pendulum-v1")
     vector_block(5)
     pendulum_block(pendulum_steps)
-    ratios = []
-    for _ in range(pairs):
-        t0 = time.perf_counter()
-        vector_block(steps)
-        t1 = time.perf_counter()
-        pendulum_block(pendulum_steps)
-        t2 = time.perf_counter()
-        ratios.append((steps * 1024 / (t1 - t0)) / (pendulum_steps / (t2 - t1)))
+    times = _alternate(vector_block, pendulum_block, steps, pendulum_steps, pairs)
+    ratios = [(steps * 1024 / t_vec) / (pendulum_steps / t_pend) for t_vec, t_pend in times]
     venv.close()
     env.close()
     return float(np.median(ratios))
