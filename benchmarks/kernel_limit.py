@@ -259,9 +259,10 @@ def vector_ops() -> None:
         return
     from exo_gym import kernels
 
-    e = Engine(8, EnvConfig())
-    e.reset(list(range(8)), np.random.default_rng(0))
-    e.step(np.zeros(8))
+    n = kernels.LANES_FROM  # the smallest batch that steps in the loop over lanes
+    e = Engine(n, EnvConfig())
+    e.reset(list(range(n)), np.random.default_rng(0))
+    e.step(np.zeros(n))
     fn = kernels._ideal_step_rows
     ops = Counter(re.findall(r"^\s+(v?[a-z0-9]+)\s", fn.inspect_asm(fn.signatures[0]), re.M))
     arith = {k: v for k, v in ops.items() if re.fullmatch(r"v?(add|sub|mul|div|sqrt|fmadd\w*|max|min)(s|p)d", k)}

@@ -32,17 +32,21 @@ from exo_gym.kernels import (
     _FLAG_AT,
     _LABEL_AT,
     _REAL_AT,
+    LANES_FROM,
+    LANES_UP_TO,
     STATE_DTYPE,
     Batch,
     InfoColumns,
     SameStep,
     _chain_step_all,
+    _ideal_env_step_all,
     _ideal_reset_all,
     _init_rows,
     _observe_rows,
     _paper_templates,
     _reset_all,
     _step_all,
+    lane_size,
     mark_ends,
 )
 from exo_gym.options import RESET_OPTIONS, prepare_options
@@ -107,6 +111,7 @@ class Engine:
             terminated=np.zeros(n, dtype=bool),
             info=info,
             info_flat=info.view(np.float64).reshape(n, len(INFO_FIELDS)),
+            lanes=np.zeros(lane_size(n)),  # untouched (no memory used) where the loop one env at a time steps
         )
         self.started = np.zeros(n, dtype=bool)
         self.pending = np.zeros(n, dtype=bool)
@@ -236,9 +241,13 @@ class Engine:
         path = "chain" if self._tier else self.full
         step = self._steps.get(path)
         if step is None:  # bound once per path: the arguments below are always of the same types
-            step = self._steps[path] = (_chain_step_all if self._tier else _step_all[self.full]).bind(
-                pending, self.b, self.templates, self.cfg, self._actions, cols
-            )
+            if self._tier:
+                kernel = _chain_step_all
+            elif self.full:
+                kernel = _step_all[True]
+            else:  # a small or a very large batch steps one env at a time (kernels.LANES_FROM), the same bits
+                kernel = _step_all[False] if LANES_FROM <= self.n <= LANES_UP_TO else _ideal_env_step_all
+            step = self._steps[path] = kernel.bind(pending, self.b, self.templates, self.cfg, self._actions, cols)
         if step(self.n, pending, self.b, self.templates, self.cfg, self._actions, cols):
             self._end_nonfinite()
 

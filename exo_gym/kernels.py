@@ -5,7 +5,8 @@ Per-env data live in named records (:class:`Batch`): the kernels read
 (observe, draw a new episode, start it, step it); every batch loop is a serial
 ``*_rows(lo, hi, ...)`` with a threaded twin, paired in a :class:`~exo_gym._jit.BatchKernel`
 (:data:`_step_all`, :data:`_chain_step_all`, :data:`_reset_all`, :data:`_ideal_reset_all`); the
-stepping loop comes in a full, an ideal and a chain variant (:func:`_stepping_loop`) and does
+stepping loop comes in a full and a chain variant (:func:`_stepping_loop`) and an ideal one
+(:func:`_ideal_step_rows`, in passes over lanes of envs that the compiler vectorises) and does
 the autoreset. :func:`_paper_templates`
 builds what a reset copies before it draws. The episode plumbing around these loops is
 :class:`exo_gym.engine.Engine`.
@@ -33,17 +34,25 @@ from exo_gym.params import (
     LimbParams,
     SensingParams,
 )
-from exo_gym.plant import integrate_period, integrate_period_chain
+from exo_gym.plant import (
+    integrate_period,
+    integrate_period_chain,
+    project,
+    rk4_substep,
+    stage_loads,
+    start_period_loads,
+    valve_law_flows,
+)
 from exo_gym.records import struct_dtype
 from exo_gym.references import paper_reference
 from exo_gym.rng import STEP_STREAM, mix64, uniform
 from exo_gym.scenarios import draw_random, initial_state_on_reference
 from exo_gym.sensing import delayed_command, measure
-from exo_gym.signals import N_SINES
+from exo_gym.signals import N_SINES, PHASOR_RESEED_PERIODS, SIGNAL_WIDTH, rotated_term
 from exo_gym.task import INFO_BOOL, INFO_FIELDS, INFO_INT, INFO_REAL, assess, is_terminal, reward_of, write_observation
 from exo_gym.tiers import TIERS, draw_tier
 
-__all__ = ["STATE_DTYPE", "TEMPLATE_FIELDS", "Batch", "InfoColumns", "SameStep", "mark_ends"]
+__all__ = ["STATE_DTYPE", "TEMPLATE_FIELDS", "Batch", "InfoColumns", "SameStep", "lane_size", "mark_ends"]
 
 #: Per-env dynamic state: plant, valve, command buffer, sensing filters and buffers. The
 #: fields every step reads (plant state, valve, the path flag ``chain``) come first, in one
@@ -97,6 +106,67 @@ class Batch(NamedTuple):
     terminated: np.ndarray  # (n,) bool
     info: np.ndarray  # (n,) INFO_DTYPE
     info_flat: np.ndarray  # (n, len(INFO_FIELDS)) float64: the same memory as ``info`` (every field is a float64)
+    lanes: np.ndarray  # (lane_size(n),) float64: the ideal stepping loop's working rows, in blocks of envs
+
+
+# ``Batch.lanes``: what the ideal stepping loop's vectorised pass reads and writes, in blocks of
+# LANE_WIDTH envs. A block holds LANE_ROWS rows of LANE_WIDTH numbers, one row per quantity and
+# one column per env (structure of arrays), so that the compiler runs 8 envs to an AVX-512
+# instruction. The block's width and height are constants: every row then lies at a constant
+# distance from every other, which the compiler needs to prove that the pass's stores do not
+# overlap its loads (with rows a runtime length apart it does not vectorise). The rows are
+# written fresh at every step, except the load signals' sinusoids: those stay from one step to
+# the next (and go back into ``state.load_phasor`` at every step); the lanes take them afresh
+# from the record when their period (``_L_PHK``) is not the env's, so an episode's first
+# period, a reseed or records another loop advanced all start from the record.
+LANE_WIDTH = 64
+#: Distance [numbers] from one row of a block to the next: a few more than LANE_WIDTH, so that
+#: the rows do not all fall on the same few sets of the L1 cache (a power-of-two stride does).
+LANE_STRIDE = LANE_WIDTH + 8
+(
+    _L_Y, _L_V, _L_P1, _L_P2, _L_HIT,  # the state [m, m/s, Pa, Pa] and the end-stop flag (1.0: hit)
+    _L_U, _L_QKU, _L_Q2F, _L_Q1B,  # the valve command and its flows (plant.valve_law_flows) [m^3/s]
+    _L_S1, _L_S2, _L_BETA, _L_VOL1, _L_VOL2, _L_FR, _L_VM, _L_CLI, _L_M,  # the plant (plant.derivatives_of)
+    _L_YMIN, _L_YMAX, _L_PCH, _L_PRL,  # the stops [m] and pressure limits [Pa] (plant.project)
+    _L_A, _L_UCMD, _L_H, _L_D,  # the clipped action, the command, the fault's gain and offset
+    _L_R0, _L_R1, _L_R2,  # the period's uniform draws (the leakages' random terms)
+    _L_START, _, _, _,  # a substep's loads (f_ext, Qli, dle1, dle2) at its start,
+    _L_MID, _, _, _,  # at mid-step
+    _L_END, _, _, _,  # and at its end
+    _L_NEXT, _, _, _,  # the loads the vectorised pass just took (then copied to mid-step or end)
+    _L_PHK,  # the period the load sinusoids below are at (their copy of state.phasor_k)
+    _L_SIG,  # the five load signals (fe, fh, Qli, dle1, dle2; state.load_phasor's order), each:
+) = range(47)  # fmt: skip
+#: a signal's rows: offset, random amplitude, then per sinusoid amplitude, sin, cos and step rotation (sin, cos)
+_SIG_ROWS = 2 + 5 * N_SINES
+LANE_ROWS = _L_SIG + len(DISTURBANCE_NAMES) * _SIG_ROWS
+
+
+def lane_size(n: int) -> int:
+    """Length of :attr:`Batch.lanes` for a batch of ``n`` envs (whole blocks of :data:`LANE_WIDTH`)."""
+    return -(-n // LANE_WIDTH) * LANE_ROWS * LANE_STRIDE
+
+
+def _row(r: int) -> np.uint64:
+    return np.uint64(r * LANE_STRIDE)
+
+
+# each row's offset from an env's column start, unsigned (see _lane_at)
+_Y, _V, _P1, _P2, _HIT = _row(_L_Y), _row(_L_V), _row(_L_P1), _row(_L_P2), _row(_L_HIT)
+_U, _QKU, _Q2F, _Q1B = _row(_L_U), _row(_L_QKU), _row(_L_Q2F), _row(_L_Q1B)
+_S1, _S2, _BETA, _VOL1, _VOL2 = _row(_L_S1), _row(_L_S2), _row(_L_BETA), _row(_L_VOL1), _row(_L_VOL2)
+_FR, _VM, _CLI, _M = _row(_L_FR), _row(_L_VM), _row(_L_CLI), _row(_L_M)
+_YMIN, _YMAX, _PCH, _PRL = _row(_L_YMIN), _row(_L_YMAX), _row(_L_PCH), _row(_L_PRL)
+_A, _UCMD, _H, _D = _row(_L_A), _row(_L_UCMD), _row(_L_H), _row(_L_D)
+_R0, _R1, _R2 = _row(_L_R0), _row(_L_R1), _row(_L_R2)
+# the loads (f_ext, Qli, dle1, dle2) at a substep's start, mid-step and end (numba types an
+# unsigned offset times a signed integer as a float, so each has its own constant)
+_S0, _S1L, _S2L, _S3 = (_row(_L_START + q) for q in range(4))
+_M0, _M1, _M2, _M3 = (_row(_L_MID + q) for q in range(4))
+_E0, _E1, _E2, _E3 = (_row(_L_END + q) for q in range(4))
+_X0, _X1, _X2, _X3 = (_row(_L_NEXT + q) for q in range(4))
+_PHK = _row(_L_PHK)
+_W1, _W2, _W3, _W4 = _row(1), _row(2), _row(3), _row(4)  # the next rows of a signal's or a sinusoid's
 
 
 class InfoColumns(NamedTuple):
@@ -153,8 +223,9 @@ def _observe_row(st, inf, k, sig, sen, faults, key, c, u_cmd, u, h, d, hit, firs
 
     ``sensed`` is the reading (y [m], dy/dt [m/s], P1 [Pa], P2 [Pa]) and ``ref`` the reference
     (y_ref [m], dy_ref [m/s], ddy_ref [m/s^2]), which :func:`_store_observation` writes into the
-    env's rows. ``full`` is a compile-time constant (see :func:`_stepping_loop`, also for why it
-    takes records, not the batch).
+    env's rows. ``full`` is a compile-time constant: ``True`` in the loops that may meet an env on
+    the realistic chain (the sensor model), ``False`` in the ideal ones (see
+    :func:`_stepping_loop` for why it takes records, not the batch).
     """
     t = k * c.dt_s
     y_ref, dy_ref, ddy_ref, z = assess(st, k, t, sig, c, inf)
@@ -205,7 +276,7 @@ def _observe_now(st, inf, k, sig, sen, faults, key, c, full):  # pragma: no cove
 def _draw_row(t, key, plant, act, sen, limb, sig, faults, st, c, full):  # pragma: no cover - compiled
     """Draw an env's episode from its ``key`` into its records, which hold copies of the templates ``t``.
 
-    ``full`` as in :func:`_stepping_loop`: the ideal variant (``full`` a constant ``False``,
+    ``full`` as in :func:`_observe_row`: the ideal variant (``full`` a constant ``False``,
     for configurations without a tier) has no tier draw; such a configuration's ``tier_draw``
     is 0, so both variants write the same.
     """
@@ -294,6 +365,16 @@ def mark_ends(k, limit, terminated, truncated, ended):  # pragma: no cover - com
         ended[i] = terminated[i] or trunc
 
 
+@nb.njit(cache=True, inline="always")
+def _period_command(k, action, f, key, c):  # pragma: no cover - compiled
+    """A period's start t0 [s], clipped action, command, fault gain and offset, and its three uniform draws."""
+    t0 = k * c.dt_s
+    a = _clip(action, -1.0, 1.0)
+    h, d = fault_values(f, t0, c.delta_max)
+    base = STEP_STREAM + 3 * k
+    return t0, a, c.u_max * a, h, d, uniform(key, base), uniform(key, base + 1), uniform(key, base + 2)
+
+
 # --- compiled loops -----------------------------------------------------------------------------
 # Each batch loop is a serial ``*_rows(lo, hi, ...)`` and a threaded twin that runs it on chunks.
 #
@@ -311,26 +392,27 @@ def mark_ends(k, limit, terminated, truncated, ended):  # pragma: no cover - com
 # trajectories, v1 tiers included); ``benchmarks/cold_start.py`` measures the first use.
 #
 # Run time. Every loop writes its env's code in its own body and passes the inlined helpers an
-# env's records (``b.state[i]``, ...), never the batch ``b`` (a tuple of 17 arrays) and never a
+# env's records (``b.state[i]``, ...), never the batch ``b`` (a tuple of arrays) and never a
 # row view (``b.obs[i]``) that lives across a called function: numba keeps an atomic
 # reference-count pair per env for each such argument, which the two threads of a threaded
 # loop contend for. The loops hold none (``tests/exo_gym/test_vector.py`` checks).
 def _stepping_loop(full: bool, chain_only: bool):
-    """The serial stepping loop of one variant: every env of ``lo..hi-1`` one control period on.
+    """The serial stepping loop of one variant, one env at a time: every env of ``lo..hi-1`` one period on.
 
     ``full`` and ``chain_only`` are constants of the compiled loop (closure variables, so
     numba removes the branches they decide): ``full`` in the loops that may meet an env on
-    the realistic chain (``state.chain != 0``), not in the ideal loop; ``chain_only`` (with
-    ``full``) in the loop of a tier's configuration, where every env is on the chain, so the
-    ideal integrator is not compiled. A row runs the same arithmetic in every loop that may
-    meet it, so they agree bit for bit; the ideal loop is only faster (the chain code's mere
-    presence costs the ideal rows about 10 %, measured in benchmarks/throughput.py).
+    the realistic chain (``state.chain != 0``); ``chain_only`` (with ``full``) in the loop of a
+    tier's configuration, where every env is on the chain, so the ideal integrator is not
+    compiled. Neither: the ideal plant one env at a time, the small batches' loop (the single
+    env's: it compiles in half the time of :func:`_ideal_step_rows`, which a batch of
+    :data:`LANES_FROM` envs or more steps in). A row runs the same arithmetic in every loop
+    that may meet it, so they agree bit for bit.
 
     The loop also does the Gymnasium NEXT_STEP autoreset: an env with ``pending[i]`` starts
     its next episode through the reset loop of its variant instead of stepping (a plain step
     passes no pending env). Actions are finite. The period's code is written here, in the
     loop's own body, and the inlined helpers it calls take an env's records, never the batch
-    ``b`` (a tuple of 17 arrays): the same code in an inlined function taking the batch ran the
+    ``b`` (a tuple of arrays): the same code in an inlined function taking the batch ran the
     ideal step 25-30 % slower, and the observation's helper taking it cost another 20-25 % (one
     thread, N = 1024, alternating in one process). See also "Run time" above.
     """
@@ -352,19 +434,12 @@ def _stepping_loop(full: bool, chain_only: bool):
                 b.terminated[i] = False
                 continue
             k = b.k[i]
-            t0 = k * dt
-            a = _clip(action[i], -1.0, 1.0)
             f = b.faults[i]
-            h, d = fault_values(f, t0, c.delta_max)
-            u_cmd = c.u_max * a
             st = b.state[i]
-            base = STEP_STREAM + 3 * k
             key = b.keys[i]
-            r0 = uniform(key, base)
-            r1 = uniform(key, base + 1)
-            r2 = uniform(key, base + 2)
+            t0, a, u_cmd, h, d, r0, r1, r2 = _period_command(k, action[i], f, key, c)
             # chain_only and full are constants: the chain loop keeps only the first branch, the
-            # ideal loop only the second
+            # ideal one only the second
             if chain_only or (full and st.chain != 0.0):
                 u, hit = _chain_period(
                     st, b.act[i], b.plant[i], b.limb[i], b.sig[i], b.info[i], f, c, k, t0, dt, nsub, u_cmd, h, d,
@@ -388,10 +463,256 @@ def _stepping_loop(full: bool, chain_only: bool):
     return rows
 
 
-# Three variants, distinct functions (numba's cache tells them apart by their closure variables).
+# Three variants, distinct functions (numba's cache tells them apart by their closure variables);
+# the ideal loop of a batch is :func:`_ideal_step_rows` below.
 _step_rows = nb.njit(cache=True, error_model="numpy")(_stepping_loop(True, False))
-_ideal_step_rows = nb.njit(cache=True, error_model="numpy")(_stepping_loop(False, False))
+_ideal_env_step_rows = nb.njit(cache=True, error_model="numpy")(_stepping_loop(False, False))
 _chain_step_rows = nb.njit(cache=True, error_model="numpy")(_stepping_loop(True, True))
+
+
+@nb.njit(cache=True, inline="always")
+def _lane_at(i):  # pragma: no cover - compiled
+    """Where env i's column starts in ``Batch.lanes``; row r of it is at ``_lane_at(i) + r * LANE_STRIDE``.
+
+    Unsigned, so that the compiler knows an index is never negative (no wrap-around test,
+    which would keep the pass from vectorising).
+    """
+    return np.uint64((i // LANE_WIDTH) * (LANE_ROWS * LANE_STRIDE) + i % LANE_WIDTH)
+
+
+# The helpers below take the lanes array, so none has a loop or calls a function: numba would
+# keep a reference count on the array for each call of a helper with one (once per env; see
+# "Run time" above). They write each of a signal's N_SINES = 3 sinusoids out.
+if N_SINES != 3:  # pragma: no cover - a change of signals.N_SINES must rewrite these helpers
+    raise ImportError(f"exo_gym.kernels' lane helpers write 3 sinusoids a signal, signals.N_SINES is {N_SINES}")
+# a signal's sinusoids' rows from the signal's first row
+_T0, _T1, _T2 = (np.uint64((2 + 5 * q) * LANE_STRIDE) for q in range(N_SINES))
+
+
+@nb.njit(cache=True, inline="always")
+def _lane_signal_at(at, g):  # pragma: no cover - compiled
+    """Where load signal g's rows start in the lanes of the env whose column starts at ``at``."""
+    return at + np.uint64((_L_SIG + _SIG_ROWS * g) * LANE_STRIDE)
+
+
+@nb.njit(cache=True, inline="always")
+def _term_into_lanes(ln, t, a, ph, q):  # pragma: no cover - compiled
+    ln[t] = a
+    ln[t + _W1], ln[t + _W2], ln[t + _W3], ln[t + _W4] = ph[q, 0], ph[q, 1], ph[q, 2], ph[q, 3]
+
+
+@nb.njit(cache=True, inline="always")
+def _signal_into_lanes(ln, base, row, ph):  # pragma: no cover - compiled
+    """A load signal's row and rotated sinusoids into its lanes' rows from ``base``."""
+    ln[base], ln[base + _W1] = row[0], row[SIGNAL_WIDTH - 1]
+    _term_into_lanes(ln, base + _T0, row[1], ph, 0)
+    _term_into_lanes(ln, base + _T1, row[4], ph, 1)
+    _term_into_lanes(ln, base + _T2, row[7], ph, 2)
+
+
+@nb.njit(cache=True, inline="always")
+def _lanes_from_phasors(ln, at, st, sig):  # pragma: no cover - compiled
+    """The env's load signals (``sig``) and their rotated sinusoids (``st.load_phasor``) into its lanes."""
+    ph = st.load_phasor
+    _signal_into_lanes(ln, _lane_signal_at(at, 0), sig.fe_n, ph[0])
+    _signal_into_lanes(ln, _lane_signal_at(at, 1), sig.fh_n, ph[1])
+    _signal_into_lanes(ln, _lane_signal_at(at, 2), sig.q_li_m3_s, ph[2])
+    _signal_into_lanes(ln, _lane_signal_at(at, 3), sig.q_le1_m3_s, ph[3])
+    _signal_into_lanes(ln, _lane_signal_at(at, 4), sig.q_le2_m3_s, ph[4])
+
+
+@nb.njit(cache=True, inline="always")
+def _signal_from_lanes(ln, base, ph):  # pragma: no cover - compiled
+    """A load signal's rotated sinusoids (sin, cos) from its lanes' rows back into its record ``ph``."""
+    ph[0, 0], ph[0, 1] = ln[base + _T0 + _W1], ln[base + _T0 + _W2]
+    ph[1, 0], ph[1, 1] = ln[base + _T1 + _W1], ln[base + _T1 + _W2]
+    ph[2, 0], ph[2, 1] = ln[base + _T2 + _W1], ln[base + _T2 + _W2]
+
+
+@nb.njit(cache=True, inline="always")
+def _phasors_from_lanes(ln, at, st):  # pragma: no cover - compiled
+    """The env's rotated sinusoids (sin, cos) from its lanes back into ``st.load_phasor``."""
+    ph = st.load_phasor
+    _signal_from_lanes(ln, _lane_signal_at(at, 0), ph[0])
+    _signal_from_lanes(ln, _lane_signal_at(at, 1), ph[1])
+    _signal_from_lanes(ln, _lane_signal_at(at, 2), ph[2])
+    _signal_from_lanes(ln, _lane_signal_at(at, 3), ph[3])
+    _signal_from_lanes(ln, _lane_signal_at(at, 4), ph[4])
+
+
+@nb.njit(cache=True, inline="always")
+def _lane_term(ln, t, s, advance):  # pragma: no cover - compiled
+    """One sinusoid of a signal in the lanes (rows from ``t``): :func:`~exo_gym.signals.rotated_term`."""
+    s, ln[t + _W1], ln[t + _W2] = rotated_term(s, ln[t], ln[t + _W1], ln[t + _W2], ln[t + _W3], ln[t + _W4], advance)
+    return s
+
+
+@nb.njit(cache=True, inline="always")
+def _lane_signal(ln, at, g, r, advance):  # pragma: no cover - compiled
+    """:func:`~exo_gym.signals.phasor_value` of load signal g from the env's lanes (moved there with ``advance``)."""
+    base = _lane_signal_at(at, g)
+    s = ln[base] + ln[base + _W1] * r
+    s = _lane_term(ln, base + _T0, s, advance)
+    s = _lane_term(ln, base + _T1, s, advance)
+    return _lane_term(ln, base + _T2, s, advance)
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _ideal_step_rows(lo, hi, pending, b, tpl, cfg, action, cols):  # pragma: no cover - compiled
+    """The stepping loop of the ideal plant (no env on the chain): :func:`_stepping_loop`'s, in passes.
+
+    The same arithmetic as the full loop's ideal rows (:func:`~exo_gym.plant.integrate_period`),
+    bit for bit, in another order:
+
+    1. per env: the autoreset, the period's command and draws; the state and what the
+       integrator reads go into the env's column of ``b.lanes``;
+    2. per substep: per env, the loads at the substep's stage times
+       (:func:`~exo_gym.plant.stage_loads`, in the order of the stage times); then over all
+       envs' columns, :func:`~exo_gym.plant.rk4_substep` and the stops
+       (:func:`~exo_gym.plant.project`), code without branches or calls that the compiler
+       vectorises (8 envs to an AVX-512 instruction);
+    3. per env: the state back into its record, the observation, reward and termination.
+    """
+    c = cfg[0]
+    dt = c.dt_s
+    nsub = int(c.n_substeps)
+    hs = dt / nsub
+    exact = c.exact_sines != 0.0
+    ln = b.lanes
+    bad = 0
+    # block by block, so that a block's lanes (LANE_ROWS x LANE_WIDTH numbers) and its envs'
+    # records stay in the core's caches through the passes
+    for blk in range(lo // LANE_WIDTH, (hi + LANE_WIDTH - 1) // LANE_WIDTH):
+        start = max(lo, blk * LANE_WIDTH)  # the block's envs start .. stop - 1
+        stop = min(hi, (blk + 1) * LANE_WIDTH)
+        first = blk * (LANE_ROWS * LANE_STRIDE) + start - blk * LANE_WIDTH  # the lanes' column of env start
+        for i in range(start, stop):
+            if pending[i]:
+                b.episodes[i] += 1
+                _ideal_reset_rows(i, i + 1, pending, b, tpl, cfg)
+                continue
+            at = _lane_at(i)
+            st = b.state[i]
+            pl = b.plant[i]
+            k = b.k[i]
+            t0, a, u_cmd, h, d, r0, r1, r2 = _period_command(k, action[i], b.faults[i], b.keys[i], c)
+            u = h * u_cmd + d
+            q_ku, q2f, q1b, _ = valve_law_flows(u, pl)
+            ln[at + _Y], ln[at + _V], ln[at + _P1], ln[at + _P2] = st.y_m, st.v_m_s, st.p1_pa, st.p2_pa
+            ln[at + _HIT] = 0.0
+            ln[at + _U], ln[at + _QKU], ln[at + _Q2F], ln[at + _Q1B] = u, q_ku, q2f, q1b
+            ln[at + _S1], ln[at + _S2], ln[at + _BETA] = pl.area_bore_m2, pl.area_rod_m2, pl.bulk_modulus_pa
+            ln[at + _VOL1], ln[at + _VOL2], ln[at + _FR] = pl.volume_bore_m3, pl.volume_rod_m3, pl.friction_n_s_per_m
+            ln[at + _VM], ln[at + _CLI], ln[at + _M] = pl.valve_model, pl.internal_leak_coeff_m3_per_s_pa, pl.mass_kg
+            ln[at + _YMIN], ln[at + _YMAX] = pl.stroke_min_m, pl.stroke_max_m
+            ln[at + _PCH], ln[at + _PRL] = pl.charge_pressure_pa, pl.relief_pressure_pa
+            ln[at + _A], ln[at + _UCMD], ln[at + _H], ln[at + _D] = a, u_cmd, h, d
+            ln[at + _R0], ln[at + _R1], ln[at + _R2] = r0, r1, r2
+            if not exact:
+                # the load sinusoids: seeded as plant.start_period_loads says, into the record; the
+                # lanes take them from it when they are not at period k (a first step, a reseed)
+                seed = k % PHASOR_RESEED_PERIODS == 0 or st.phasor_k != k
+                start_period_loads(st, b.sig[i], k, t0, hs, exact)
+                if seed or ln[at + _PHK] != k:
+                    _lanes_from_phasors(ln, at, st, b.sig[i])
+        for j in range(nsub):
+            if exact or j == 0:  # by sin (every stage time), or the period's start: one env at a time
+                # with exact every load is sin at its stage time; without, only the period's start
+                # is taken here (no rotation: from the record's sinusoids, which the lanes' equal)
+                # and the vectorised pass below rotates the lanes' sinusoids on for the others
+                for i in range(start, stop):
+                    if pending[i]:
+                        continue
+                    at = _lane_at(i)
+                    t0 = b.k[i] * dt
+                    for s in range(0 if j == 0 else 2 * j + 1, 2 * j + 3 if exact else 1):
+                        fa, la, lb, lc = stage_loads(
+                            b.sig[i], b.state[i].load_phasor, t0, hs, s, ln[at + _R0], ln[at + _R1], ln[at + _R2], exact
+                        )
+                        if s == 2 * j:
+                            ln[at + _S0], ln[at + _S1L], ln[at + _S2L], ln[at + _S3] = fa, la, lb, lc
+                        elif s == 2 * j + 1:
+                            ln[at + _M0], ln[at + _M1], ln[at + _M2], ln[at + _M3] = fa, la, lb, lc
+                        else:
+                            ln[at + _E0], ln[at + _E1], ln[at + _E2], ln[at + _E3] = fa, la, lb, lc
+            if not exact:  # mid-step and end by rotation, over the block's columns
+                for s in range(2):
+                    # vectorised: the five signals (their code once), as plant._loads_now sums them
+                    for col in range(stop - start):
+                        at = np.uint64(first + col)
+                        fa = la = lb = lc = 0.0
+                        for g in range(len(DISTURBANCE_NAMES)):
+                            r = (
+                                0.0
+                                if g < 2
+                                else (ln[at + _R0] if g == 2 else (ln[at + _R1] if g == 3 else ln[at + _R2]))
+                            )
+                            x = _lane_signal(ln, at, g, r, True)
+                            fa = x if g == 0 else (fa + x if g == 1 else fa)  # f_ext = fe + fh
+                            la = x if g == 2 else la
+                            lb = x if g == 3 else lb
+                            lc = x if g == 4 else lc
+                        ln[at + _X0], ln[at + _X1], ln[at + _X2], ln[at + _X3] = fa, la, lb, lc
+                    for col in range(stop - start):
+                        at = np.uint64(first + col)
+                        to = at + (_M0 if s == 0 else _E0)
+                        ln[to], ln[to + _W1], ln[to + _W2], ln[to + _W3] = (
+                            ln[at + _X0],
+                            ln[at + _X1],
+                            ln[at + _X2],
+                            ln[at + _X3],
+                        )
+            for col in range(stop - start):
+                at = np.uint64(first + col)
+                y, v, p1, p2 = rk4_substep(
+                    ln[at + _Y], ln[at + _V], ln[at + _P1], ln[at + _P2], hs, ln[at + _U], ln[at + _QKU],
+                    ln[at + _Q2F], ln[at + _Q1B], ln[at + _S1], ln[at + _S2], ln[at + _BETA], ln[at + _VOL1],
+                    ln[at + _VOL2], ln[at + _FR], ln[at + _VM], ln[at + _CLI], ln[at + _M],
+                    ln[at + _S0], ln[at + _S1L], ln[at + _S2L], ln[at + _S3],
+                    ln[at + _M0], ln[at + _M1], ln[at + _M2], ln[at + _M3],
+                    ln[at + _E0], ln[at + _E1], ln[at + _E2], ln[at + _E3],
+                )  # fmt: skip
+                y, v, p1, p2, hit = project(
+                    y, v, p1, p2, ln[at + _YMIN], ln[at + _YMAX], ln[at + _PCH], ln[at + _PRL], ln[at + _HIT] != 0.0
+                )
+                ln[at + _Y], ln[at + _V], ln[at + _P1], ln[at + _P2] = y, v, p1, p2
+                ln[at + _HIT] = 1.0 if hit else 0.0
+                # the next substep starts where this one ends
+                ln[at + _S0], ln[at + _S1L], ln[at + _S2L], ln[at + _S3] = (
+                    ln[at + _E0],
+                    ln[at + _E1],
+                    ln[at + _E2],
+                    ln[at + _E3],
+                )
+        for i in range(start, stop):
+            if pending[i]:  # started its next episode in the first pass
+                b.reward[i] = 0.0
+                b.terminated[i] = False
+                continue
+            at = _lane_at(i)
+            st = b.state[i]
+            k = b.k[i]
+            u = ln[at + _U]
+            hit = ln[at + _HIT] != 0.0
+            st.y_m, st.v_m_s, st.p1_pa, st.p2_pa = ln[at + _Y], ln[at + _V], ln[at + _P1], ln[at + _P2]
+            st.valve = u
+            if exact:
+                st.phasor_k = -1.0
+            else:
+                _phasors_from_lanes(ln, at, st)
+                st.phasor_k = ln[at + _PHK] = k + 1
+            b.k[i] += 1
+            z, sensed, ref = _observe_row(
+                st, b.info[i], k + 1, b.sig[i], b.sen[i], b.faults[i], b.keys[i], c, ln[at + _UCMD], u, ln[at + _H],
+                ln[at + _D], hit, False, False,
+            )  # fmt: skip
+            _store_observation(b.meas[i], b.obs[i], sensed, ref, c)
+            b.reward[i] = reward_of(z, ln[at + _A], c)
+            b.terminated[i] = is_terminal(z, hit, c)
+            if b.info[i].nonfinite != 0.0:
+                bad += 1
+    _write_columns(lo, hi, b.info_flat, cols)
+    return bad
 
 
 @nb.njit(cache=True, parallel=True, error_model="numpy")
@@ -422,7 +743,7 @@ def _reset_loop(full: bool):
     """The serial reset loop of one variant: every env of ``lo..hi-1`` with ``mask[i]`` starts its next episode.
 
     A start draws the episode from the env's key and episode counter, puts the state on the
-    reference and takes the first observation. ``full`` as in :func:`_stepping_loop`: the
+    reference and takes the first observation. ``full`` as in :func:`_observe_row`: the
     ideal variant, for a configuration without a tier (``tier_draw == 0``, every env off the
     chain), writes the same bit for bit without the tier's draws and the sensor model, so a
     first env on the ideal plant compiles neither (measured: ``benchmarks/cold_start.py``).
@@ -467,8 +788,26 @@ def _ideal_reset_threaded(n, chunks, mask, b, tpl, cfg):  # pragma: no cover - c
         _ideal_reset_rows(j * n // chunks, (j + 1) * n // chunks, mask, b, tpl, cfg)
 
 
+@nb.njit(cache=True, parallel=True, error_model="numpy")
+def _ideal_env_step_threaded(n, chunks, pending, b, tpl, cfg, action, cols):  # pragma: no cover - compiled
+    bad = 0
+    for j in nb.prange(chunks):
+        bad += _ideal_env_step_rows(j * n // chunks, (j + 1) * n // chunks, pending, b, tpl, cfg, action, cols)
+    return bad
+
+
 #: Stepping loops by path: ``[True]`` may meet chain rows, ``[False]`` may not (the engine chooses).
 _step_all = {True: BatchKernel(_step_rows, _step_threaded), False: BatchKernel(_ideal_step_rows, _ideal_step_threaded)}
+#: The ideal stepping loop one env at a time, for batches of fewer than :data:`LANES_FROM` envs.
+_ideal_env_step_all = BatchKernel(_ideal_env_step_rows, _ideal_env_step_threaded)
+#: The batch sizes that the ideal loop in passes over lanes (:func:`_ideal_step_rows`) steps,
+#: ``LANES_FROM <= n <= LANES_UP_TO``. Below, its vectorised passes gain little and its
+#: compilation (about 7 s more on a cold cache) would weigh on a single env's first step;
+#: above, the lanes (1.1 KB an env) and the records no longer fit the L3 cache together and
+#: the lanes' memory traffic costs more than the passes save (N = 8192: 0.83 x the loop one
+#: env at a time, measured with benchmarks/compare.py).
+LANES_FROM = 16
+LANES_UP_TO = 4096
 #: The stepping loop of a tier's configuration (``tier_draw != 0``: every env is on the chain).
 _chain_step_all = BatchKernel(_chain_step_rows, _chain_step_threaded)
 #: The reset loop of any configuration; :data:`_ideal_reset_all`, the same for a configuration without a tier.

@@ -82,8 +82,9 @@ from exo_gym.signals import (
 )
 
 __all__ = [
-    "ATMOSPHERIC_PA", "GRAVITY_M_S2", "capacitance", "derivatives_v1", "has_limb", "integrate_period", "limb_load",
-    "orifice_root", "rhs", "rhs_vector", "seal_friction", "valve_flows", "valve_opening", "valve_opening2",
+    "ATMOSPHERIC_PA", "GRAVITY_M_S2", "capacitance", "derivatives_of", "derivatives_v1", "has_limb",
+    "integrate_period", "limb_load", "orifice_root", "project", "rhs", "rhs_vector", "rk4_substep", "seal_friction",
+    "stage_loads", "start_period_loads", "valve_flows", "valve_law_flows", "valve_opening", "valve_opening2",
     "wearer_torque",
 ]  # fmt: skip
 
@@ -149,6 +150,31 @@ def _loads_now(sig, ph, r_li, r_le1, r_le2, advance):  # pragma: no cover - comp
 
 
 @nb.njit(cache=True, inline="always")
+def start_period_loads(st, sig, k, t0, hs, exact):  # pragma: no cover - compiled
+    """Ready the load signals for period k from t0 [s] with substeps of ``hs`` [s] (see :func:`integrate_period`).
+
+    Seeds the rotated sinusoids (``st.load_phasor``) with ``sin`` at the first period, every
+    :data:`~exo_gym.signals.PHASOR_RESEED_PERIODS` periods and whenever the record was not
+    advanced to period k by the previous one (``st.phasor_k``); nothing with ``exact``.
+    """
+    if not exact and (k % PHASOR_RESEED_PERIODS == 0 or st.phasor_k != k):
+        _seed_loads(sig, st.load_phasor, t0, 0.5 * hs)
+
+
+@nb.njit(cache=True, inline="always")
+def stage_loads(sig, ph, t0, hs, s, r0, r1, r2, exact):  # pragma: no cover - compiled
+    """The loads (f_ext [N], Qli, dle1, dle2 [m^3/s]) at stage time s of a period: t0 + s hs / 2, s = 0 .. 2 nsub.
+
+    Taken once each, in the order of s (the rotation moves the sinusoids one half substep on
+    at each s > 0); with ``exact``, by ``sin`` at that time.
+    """
+    if exact:
+        t = t0 + (max(s - 1, 0) // 2) * hs
+        return _loads_exact(sig, t + (0.0 if s == 0 else (0.5 * hs if s % 2 == 1 else hs)), r0, r1, r2)
+    return _loads_now(sig, ph, r0, r1, r2, s != 0)
+
+
+@nb.njit(cache=True, inline="always")
 def valve_law_flows(u, plant):  # pragma: no cover - compiled
     """(Q1, Q2) [m^3/s] of the ideal valve at command u, for forward and for backward motion (paper Eq. 3).
 
@@ -161,25 +187,44 @@ def valve_law_flows(u, plant):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, inline="always")
+def derivatives_of(
+    y, v, p1, p2, u, q1f, q2f, q1b, q2b, s1, s2, beta, vol1, vol2, friction, valve_model, f_ext, q_li, q_le1, q_le2,
+    cli, mass,
+):  # fmt: skip  # pragma: no cover - compiled
+    """The ideal plant's time derivative (dy, dv, dP1, dP2) in SI, every input a number (paper Eqs. 1-3).
+
+    ``q1f, q2f, q1b, q2b`` [m^3/s] are the valve law's flows at command u for forward and
+    backward motion (:func:`valve_law_flows`); ``s1, s2`` the areas [m^2], ``beta`` the bulk
+    modulus [Pa], ``vol1, vol2`` the chambers' volumes at y = 0 [m^3], ``friction`` the
+    viscous coefficient [N s/m], ``valve_model`` the plant's valve-law flag (0: the flow gain
+    follows the direction of motion, else the command's sign), ``f_ext`` [N] and the
+    leakages [m^3/s] the loads, ``cli`` [m^3/(s Pa)] the internal leakage coefficient,
+    ``mass`` [kg]. The same code runs on one env (:func:`derivatives_with_flows`) and on
+    lanes of envs (the vector env's ideal stepping loop): a choice, never a branch, so that
+    the compiler can vectorise it.
+    """
+    # Valve law, paper Eq. (3): the flow gain depends on the direction of motion.
+    forward = v >= 0.0 if valve_model == 0.0 else u >= 0.0
+    q1 = q1f if forward else q1b
+    q2 = q2f if forward else q2b
+    q_int = q_li + cli * (p1 - p2)
+    dp1 = beta / (vol1 + s1 * y) * (q1 - s1 * v - q_int - q_le1)
+    dp2 = beta / (vol2 - s2 * y) * (s2 * v - q2 + q_int - q_le2)
+    dv = (p1 * s1 - p2 * s2 - friction * v - f_ext) / mass
+    return v, dv, dp1, dp2
+
+
+@nb.njit(cache=True, inline="always")
 def derivatives_with_flows(y, v, p1, p2, u, flows, plant, f_ext, q_li, q_le1, q_le2, cli, mass):  # pragma: no cover
     """:func:`derivatives` with the valve law's flows at u already taken (:func:`valve_law_flows`).
 
     The integrator of a period with one command takes them once a period instead of once a stage.
     """
-    s1 = plant.area_bore_m2
-    s2 = plant.area_rod_m2
-    beta = plant.bulk_modulus_pa
-    # Valve law, paper Eq. (3): the flow gain depends on the direction of motion.
-    forward = v >= 0.0 if plant.valve_model == 0.0 else u >= 0.0
-    if forward:
-        q1, q2 = flows[0], flows[1]
-    else:
-        q1, q2 = flows[2], flows[3]
-    q_int = q_li + cli * (p1 - p2)
-    dp1 = beta / (plant.volume_bore_m3 + s1 * y) * (q1 - s1 * v - q_int - q_le1)
-    dp2 = beta / (plant.volume_rod_m3 - s2 * y) * (s2 * v - q2 + q_int - q_le2)
-    dv = (p1 * s1 - p2 * s2 - plant.friction_n_s_per_m * v - f_ext) / mass
-    return v, dv, dp1, dp2
+    return derivatives_of(
+        y, v, p1, p2, u, flows[0], flows[1], flows[2], flows[3], plant.area_bore_m2, plant.area_rod_m2,
+        plant.bulk_modulus_pa, plant.volume_bore_m3, plant.volume_rod_m3, plant.friction_n_s_per_m,
+        plant.valve_model, f_ext, q_li, q_le1, q_le2, cli, mass,
+    )  # fmt: skip
 
 
 @nb.njit(cache=True, inline="always")
@@ -518,8 +563,9 @@ def integrate_period(st, k, t0, dt, nsub, u, plant, sig, r0, r1, r2, exact):  # 
     :data:`~exo_gym.signals.PHASOR_RESEED_PERIODS` periods and whenever the record was not
     advanced to period k by the previous call (``st.phasor_k``). With ``exact`` (the
     config's ``exact_sines``) they are ``sin`` at each stage time instead, the first
-    kernel's arithmetic bit for bit. The four RK4 stages are one loop (one copy of the
-    derivatives for numba to inline and compile).
+    kernel's arithmetic bit for bit. Each substep is :func:`rk4_substep` then the end stops
+    and pressure limits (:func:`project`), the code the vector env's ideal stepping loop runs
+    on lanes of envs.
     """
     hs = dt / nsub
     y, v, p1, p2 = st.y_m, st.v_m_s, st.p1_pa, st.p2_pa
@@ -532,39 +578,26 @@ def integrate_period(st, k, t0, dt, nsub, u, plant, sig, r0, r1, r2, exact):  # 
     hit = False
     flows = valve_law_flows(u, plant)  # one command a period
     ph = st.load_phasor
-    if not exact and (k % PHASOR_RESEED_PERIODS == 0 or st.phasor_k != k):
-        _seed_loads(sig, ph, t0, 0.5 * hs)
-    fa = la = lb = lc = 0.0
+    start_period_loads(st, sig, k, t0, hs, exact)
+    f0 = a0 = b0 = c0 = f1 = a1 = b1 = c1 = f2 = a2 = b2 = c2 = 0.0
     for j in range(nsub):
-        t = t0 + j * hs
-        # the four RK4 stages as one loop, so that the derivatives' code exists once (compile
-        # time); the loads move on to the next stage time (mid-step, end) at stages 2 and 4
-        ky = kv = ka = kb = 0.0  # the previous stage's slope
-        sy = sv = sa = sb = 0.0  # k1 + 2 k2 + 2 k3 + k4, summed left to right
-        for q in range(4):
-            first = q == 0
-            h = 0.0 if first else (hs if q == 3 else 0.5 * hs)
-            # the loads at the period's start, then at each next stage time (mid-step, end: stages 2, 4)
-            if q == 1 or q == 3 or (q == 0 and j == 0):
-                if exact:
-                    fa, la, lb, lc = _loads_exact(sig, t + h, r0, r1, r2)
-                else:
-                    fa, la, lb, lc = _loads_now(sig, ph, r0, r1, r2, q != 0)
-            ky, kv, ka, kb = derivatives_with_flows(
-                y if first else y + h * ky, v if first else v + h * kv, p1 if first else p1 + h * ka,
-                p2 if first else p2 + h * kb, u, flows, plant, fa, la, lb, lc, cli, m,
-            )  # fmt: skip
-            w = 2.0 if q == 1 or q == 2 else 1.0
-            sy = ky if first else sy + w * ky
-            sv = kv if first else sv + w * kv
-            sa = ka if first else sa + w * ka
-            sb = kb if first else sb + w * kb
-        c = hs / 6.0
-        y += c * sy
-        v += c * sv
-        p1 += c * sa
-        p2 += c * sb
-        y, v, p1, p2, hit = _project(y, v, p1, p2, ymin, ymax, pch, prl, hit)
+        # the loads at the substep's three stage times (start, mid-step, end), the start's
+        # being the previous end's; one call site, so that their code exists once
+        for s in range(0 if j == 0 else 2 * j + 1, 2 * j + 3):
+            fa, la, lb, lc = stage_loads(sig, ph, t0, hs, s, r0, r1, r2, exact)
+            if s == 2 * j:
+                f0, a0, b0, c0 = fa, la, lb, lc
+            elif s == 2 * j + 1:
+                f1, a1, b1, c1 = fa, la, lb, lc
+            else:
+                f2, a2, b2, c2 = fa, la, lb, lc
+        y, v, p1, p2 = rk4_substep(
+            y, v, p1, p2, hs, u, flows[0], flows[1], flows[2], plant.area_bore_m2, plant.area_rod_m2,
+            plant.bulk_modulus_pa, plant.volume_bore_m3, plant.volume_rod_m3, plant.friction_n_s_per_m,
+            plant.valve_model, cli, m, f0, a0, b0, c0, f1, a1, b1, c1, f2, a2, b2, c2,
+        )  # fmt: skip
+        y, v, p1, p2, hit = project(y, v, p1, p2, ymin, ymax, pch, prl, hit)
+        f0, a0, b0, c0 = f2, a2, b2, c2
     st.y_m, st.v_m_s, st.p1_pa, st.p2_pa = y, v, p1, p2
     st.valve = u
     st.phasor_k = -1.0 if exact else k + 1
@@ -572,16 +605,57 @@ def integrate_period(st, k, t0, dt, nsub, u, plant, sig, r0, r1, r2, exact):  # 
 
 
 @nb.njit(cache=True, inline="always")
-def _project(y, v, p1, p2, ymin, ymax, pch, prl, hit):  # pragma: no cover - compiled
-    """End stops (inelastic) and the check and relief valves (deviation P1)."""
-    if y <= ymin:
-        y = ymin
-        v = max(v, 0.0)
-        hit = True
-    elif y >= ymax:
-        y = ymax
-        v = min(v, 0.0)
-        hit = True
+def rk4_substep(
+    y, v, p1, p2, hs, u, q_ks_u, q2f, q1b, s1, s2, beta, vol1, vol2, friction, valve_model, cli, mass,
+    f0, a0, b0, c0, f1, a1, b1, c1, f2, a2, b2, c2,
+):  # fmt: skip  # pragma: no cover - compiled
+    """One classical RK4 step of length ``hs`` [s] of the ideal plant (:func:`derivatives_of`); return (y, v, P1, P2).
+
+    The loads (f_ext [N], Qli, dle1, dle2 [m^3/s]) are held per stage time: ``f0, a0, b0,
+    c0`` at the step's start, ``f1..c1`` at mid-step (stages 2 and 3), ``f2..c2`` at its
+    end. The four stages are one loop, so that the derivatives' code exists once; the
+    compiler unrolls it. Free of branches and calls, so the vector env's stepping loop runs
+    it on lanes of envs (8 to an AVX-512 register) with the same arithmetic as one env.
+    ``q_ks_u`` is the valve law's Ks u, which is both Q1 forward and Q2 backward
+    (:func:`valve_law_flows`), ``q2f`` and ``q1b`` the other two flows; the 30 arguments
+    are as many as a call numba can inline takes.
+    """
+    ky = kv = ka = kb = 0.0  # the previous stage's slope
+    sy = sv = sa = sb = 0.0  # k1 + 2 k2 + 2 k3 + k4, summed left to right
+    for q in range(4):
+        first = q == 0
+        last = q == 3
+        h = 0.0 if first else (hs if last else 0.5 * hs)
+        fa = f0 if first else (f2 if last else f1)
+        la = a0 if first else (a2 if last else a1)
+        lb = b0 if first else (b2 if last else b1)
+        lc = c0 if first else (c2 if last else c1)
+        ky, kv, ka, kb = derivatives_of(
+            y if first else y + h * ky, v if first else v + h * kv, p1 if first else p1 + h * ka,
+            p2 if first else p2 + h * kb, u, q_ks_u, q2f, q1b, q_ks_u, s1, s2, beta, vol1, vol2, friction,
+            valve_model, fa, la, lb, lc, cli, mass,
+        )  # fmt: skip
+        w = 2.0 if q == 1 or q == 2 else 1.0
+        sy = ky if first else sy + w * ky
+        sv = kv if first else sv + w * kv
+        sa = ka if first else sa + w * ka
+        sb = kb if first else sb + w * kb
+    c = hs / 6.0
+    return y + c * sy, v + c * sv, p1 + c * sa, p2 + c * sb
+
+
+@nb.njit(cache=True, inline="always")
+def project(y, v, p1, p2, ymin, ymax, pch, prl, hit):  # pragma: no cover - compiled
+    """End stops (inelastic) and the check and relief valves (deviation P1); ``hit`` becomes True at a stop.
+
+    Written as choices, not branches (the same results), so that it vectorises with
+    :func:`rk4_substep`.
+    """
+    low = y <= ymin
+    high = (y >= ymax) & (not low)  # & and |, not and / or: no short circuit, no branch
+    y = ymin if low else (ymax if high else y)
+    v = max(v, 0.0) if low else (min(v, 0.0) if high else v)
+    hit = hit | low | high
     p1 = min(max(p1, pch), prl)
     p2 = min(max(p2, pch), prl)
     return y, v, p1, p2, hit
@@ -686,7 +760,7 @@ def integrate_period_chain(
         v += c * sv
         p1 += c * sa
         p2 += c * sb
-        y, v, p1, p2, hit = _project(
+        y, v, p1, p2, hit = project(
             y, v, p1, p2, plant.stroke_min_m, plant.stroke_max_m, plant.charge_pressure_pa,
             plant.relief_pressure_pa, hit,
         )  # fmt: skip

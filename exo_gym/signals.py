@@ -124,19 +124,36 @@ def phasor_derivatives(row, ph):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, inline="always")
+def rotated_term(s, a, sn, cs, ds, dc, advance):  # pragma: no cover - compiled
+    """One term of :func:`phasor_value` on numbers: ``(s + a sin, sin, cos)``.
+
+    ``a`` is the term's amplitude, ``(sn, cs)`` its sine and cosine now, ``(ds, dc)`` its
+    step rotation. With ``advance`` the pair is first moved one grid step on (a complex
+    multiply, as :func:`phasor_advance`). A term of amplitude 0 is left as it is and adds
+    nothing. Written as choices, not branches, so that it vectorises across envs (the vector
+    env's ideal stepping loop), with the same results as one env's.
+    """
+    on = a != 0.0
+    sn2 = sn * dc + cs * ds if advance else sn
+    cs2 = cs * dc - sn * ds if advance else cs
+    sn2 = sn2 if on else sn
+    cs2 = cs2 if on else cs
+    return (s + a * sn2 if on else s), sn2, cs2
+
+
+@nb.njit(cache=True, inline="always")
 def phasor_value(row, ph, r, advance=False):  # pragma: no cover - compiled
     """s(t) of a packed row from its rotated sinusoids, with held uniform r for the random term.
 
     With ``advance``, each sinusoid is first moved one grid step on (:func:`phasor_advance`,
-    the same arithmetic) and the value is that of the next grid time: one pass over the terms.
+    the same arithmetic) and the value is that of the next grid time: one pass over the terms
+    (:func:`rotated_term`).
     """
     s = row[0] + row[SIGNAL_WIDTH - 1] * r
     for k in range(N_SINES):
         a = row[1 + 3 * k]
-        if a != 0.0:
-            if advance:
-                _rotate(ph, k)
-            s += a * ph[k, 0]
+        if a != 0.0:  # one env at a time, a term of amplitude 0 is skipped (rotated_term leaves it as it is)
+            s, ph[k, 0], ph[k, 1] = rotated_term(s, a, ph[k, 0], ph[k, 1], ph[k, 2], ph[k, 3], advance)
     return s
 
 

@@ -83,3 +83,20 @@ def test_kernel_limit_measures_thread_scaling_and_refuses_bad_sizes():
     for bad in ("0,8", "8,x", ""):
         res = subprocess.run([sys.executable, script, "--scaling", bad], capture_output=True, text=True, timeout=120)
         assert res.returncode == 2 and "--scaling" in res.stderr, (bad, res.stderr)
+
+
+@pytest.mark.slow
+def test_the_ideal_stepping_loop_is_vectorised():
+    """The ideal loop's passes over lanes of envs compile to packed arithmetic (a branch or a call in them would stop it)."""
+    import re
+
+    res = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "kernel_limit.py"), "--asm"],
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+    assert res.returncode == 0, res.stderr[-2000:]
+    m = re.search(r"double arithmetic (\d+) scalar, (\d+) packed", res.stdout)
+    assert m, res.stdout
+    assert int(m.group(2)) >= 200, res.stdout  # the RK4 substep and the loads' rotations, 8 envs an instruction

@@ -136,29 +136,72 @@ def test_batched_controller_drives_vector_env():
     assert worst < venv.k_c
 
 
-@pytest.mark.parametrize("scenario", ["paper", "random"])
-def test_ideal_and_full_loops_agree_bit_for_bit_on_ideal_rows(scenario):
-    """The ideal stepping loops are the full ones without the chain code: same bits on chain-free rows."""
+@pytest.mark.parametrize(
+    ("scenario", "n", "config"),
+    [
+        ("paper", 5, {}),
+        ("random", 5, {}),
+        ("random", 70, {}),  # a whole block of lanes and part of a second
+        ("random", 300, {}),  # threaded: the chunks' boundaries fall inside blocks
+        ("random", 70, {"n_substeps": 1}),
+        ("random", 70, {"n_substeps": 3}),
+        ("random", 70, {"exact_sines": True}),
+    ],
+)
+def test_ideal_and_full_loops_agree_bit_for_bit_on_ideal_rows(scenario, n, config):
+    """The ideal stepping loop (in passes over lanes of envs) writes what the full loop (one env at a time) writes.
+
+    Every record and info column the same bit for bit, over 400 steps with autoresets and
+    with the load sinusoids' reseeds; the lanes are the ideal loop's working memory only.
+    """
     from engine_helpers import make_engine, same
 
-    from exo_gym.kernels import InfoColumns, _step_all
+    from exo_gym.kernels import InfoColumns, _ideal_env_step_all, _step_all
 
-    n = 5
-    full, ideal = make_engine(n, key=9, scenario=scenario), make_engine(n, key=9, scenario=scenario)
-    assert not full.full and not ideal.full and (full.b.state["chain"] == 0.0).all()
+    loops = (_step_all[True], _step_all[False], _ideal_env_step_all)  # full, lanes, ideal one env at a time
+    engines = [make_engine(n, key=9, scenario=scenario, **config) for _ in loops]
+    assert not any(e.full for e in engines) and (engines[0].b.state["chain"] == 0.0).all()
     rng = np.random.default_rng(1)
     pending = np.zeros(n, dtype=bool)
     for k in range(400):
         a = rng.uniform(-1, 1, n)
         pending[:] = k % 97 == 96  # some autoresets too
         pending[k % n] |= k % 89 == 88
-        cols_full, cols_ideal = InfoColumns.empty(n), InfoColumns.empty(n)
-        _step_all[True](n, pending, full.b, full.templates, full.cfg, a, cols_full)
-        _step_all[False](n, pending, ideal.b, ideal.templates, ideal.cfg, a, cols_ideal)
-    for name in full.b._fields:
-        assert same(getattr(full.b, name), getattr(ideal.b, name)), name
-    for name in InfoColumns._fields:
-        assert same(getattr(cols_full, name), getattr(cols_ideal, name)), name
+        cols = [InfoColumns.empty(n) for _ in loops]
+        for loop, e, c in zip(loops, engines, cols, strict=True):
+            loop(n, pending, e.b, e.templates, e.cfg, a, c)
+    full = engines[0]
+    for e, c in zip(engines[1:], cols[1:], strict=True):
+        for name in full.b._fields:
+            if name != "lanes":
+                assert same(getattr(full.b, name), getattr(e.b, name)), name
+        for name in InfoColumns._fields:
+            assert same(getattr(cols[0], name), getattr(c, name)), name
+
+
+def test_ideal_loop_takes_over_mid_episode_from_the_records():
+    """Records the full loop advanced (the load sinusoids mid-rotation) go on in the ideal loop as in the full one.
+
+    The ideal loop keeps the load sinusoids in its lanes from step to step; when the records
+    moved on without it (here: 30 steps of the full loop, then the ideal loop, then the full
+    loop again), it takes them from the records, and it writes them back at every step.
+    """
+    from engine_helpers import make_engine, same
+
+    from exo_gym.kernels import InfoColumns, _step_all
+
+    n = 9
+    ref, mixed = make_engine(n, key=4, scenario="random"), make_engine(n, key=4, scenario="random")
+    rng = np.random.default_rng(2)
+    none = np.zeros(n, dtype=bool)
+    for k in range(100):
+        a = rng.uniform(-1, 1, n)
+        _step_all[True](n, none, ref.b, ref.templates, ref.cfg, a, InfoColumns.empty(0))
+        _step_all[k < 30 or k >= 70](n, none, mixed.b, mixed.templates, mixed.cfg, a, InfoColumns.empty(0))
+        if k in (29, 69, 99):
+            for name in ref.b._fields:
+                if name != "lanes":
+                    assert same(getattr(ref.b, name), getattr(mixed.b, name)), (k, name)
 
 
 @pytest.mark.parametrize("scenario", ["paper", "random"])
@@ -208,6 +251,9 @@ def test_chain_loop_agrees_bit_for_bit_with_the_full_loop_on_a_tier(scenario):
 def test_engine_compiles_only_its_configurations_variants():
     """A first env without a tier takes the ideal reset and stepping loops; a tier's env, the chain's loop.
 
+    The single env steps the ideal plant one env at a time; a batch of ``LANES_FROM`` envs or
+    more in the loop over lanes of envs.
+
     Counted in a child process (this checkout's cache, warm after the tests above) by the
     overloads, compiled or loaded, of each loop. The ideal reset loop has no tier draw and
     no sensor model and the chain's loop no ideal integrator, so neither is compiled for a
@@ -219,15 +265,18 @@ def test_engine_compiles_only_its_configurations_variants():
     code = """
 import gymnasium as gym, numpy as np, exo_gym
 from exo_gym import kernels as k
-loops = (k._reset_rows, k._ideal_reset_rows, k._step_rows, k._ideal_step_rows, k._chain_step_rows)
+loops = (k._reset_rows, k._ideal_reset_rows, k._step_rows, k._ideal_step_rows, k._ideal_env_step_rows, k._chain_step_rows)
 env = gym.make(exo_gym.ENV_ID); env.reset(seed=0); env.step(np.zeros(1, np.float32))
 print([len(f.overloads) for f in loops])
 venv = gym.make_vec("exo_gym/ExoKneeEHA-Realistic-v1", num_envs=2, vectorization_mode="vector_entry_point")
 venv.reset(seed=0); venv.step(np.zeros((2, 1), np.float32))
 print([len(f.overloads) for f in loops])
+venv = gym.make_vec(exo_gym.ENV_ID, num_envs=k.LANES_FROM, vectorization_mode="vector_entry_point")
+venv.reset(seed=0); venv.step(np.zeros((k.LANES_FROM, 1), np.float32))
+print([len(f.overloads) for f in loops])
 """
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
-    assert out.split("\n")[-3:-1] == ["[0, 1, 0, 1, 0]", "[1, 1, 0, 1, 1]"], out
+    assert out.split("\n")[-4:-1] == ["[0, 1, 0, 0, 1, 0]", "[1, 1, 0, 0, 1, 1]", "[1, 1, 0, 1, 1, 1]"], out
 
 
 @pytest.mark.parametrize("scenario", ["paper", "realistic"])
