@@ -510,7 +510,7 @@ def _signal_into_lanes(ln, base, row, ph):  # pragma: no cover - compiled
     _term_into_lanes(ln, base + _T2, row[7], ph, 2)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, error_model="numpy")
 def _lanes_from_phasors(ln, at, st, sig):  # pragma: no cover - compiled
     """The env's load signals (``sig``) and their rotated sinusoids (``st.load_phasor``) into its lanes."""
     ph = st.load_phasor
@@ -529,7 +529,7 @@ def _signal_from_lanes(ln, base, ph):  # pragma: no cover - compiled
     ph[2, 0], ph[2, 1] = ln[base + _T2 + _W1], ln[base + _T2 + _W2]
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, error_model="numpy")
 def _phasors_from_lanes(ln, at, st):  # pragma: no cover - compiled
     """The env's rotated sinusoids (sin, cos) from its lanes back into ``st.load_phasor``."""
     ph = st.load_phasor
@@ -555,6 +555,63 @@ def _lane_signal(ln, at, g, r, advance):  # pragma: no cover - compiled
     s = _lane_term(ln, base + _T0, s, advance)
     s = _lane_term(ln, base + _T1, s, advance)
     return _lane_term(ln, base + _T2, s, advance)
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _lane_loads_pass(ln, first, m):  # pragma: no cover - compiled
+    """The loads at a substep's mid-step and end for the ``m`` columns of a block from ``first``, by rotation (vectorised).
+
+    The five signals summed as ``plant._loads_now`` sums them (their code once). A compiled
+    function of its own: the vector pass compiles apart from the stepping loop.
+    """
+    for s in range(2):
+        for col in range(m):
+            at = np.uint64(first + col)
+            fa = la = lb = lc = 0.0
+            for g in range(len(DISTURBANCE_NAMES)):
+                r = 0.0 if g < 2 else (ln[at + _R0] if g == 2 else (ln[at + _R1] if g == 3 else ln[at + _R2]))
+                x = _lane_signal(ln, at, g, r, True)
+                fa = x if g == 0 else (fa + x if g == 1 else fa)  # f_ext = fe + fh
+                la = x if g == 2 else la
+                lb = x if g == 3 else lb
+                lc = x if g == 4 else lc
+            ln[at + _X0], ln[at + _X1], ln[at + _X2], ln[at + _X3] = fa, la, lb, lc
+        for col in range(m):
+            at = np.uint64(first + col)
+            to = at + (_M0 if s == 0 else _E0)
+            ln[to], ln[to + _W1], ln[to + _W2], ln[to + _W3] = (
+                ln[at + _X0],
+                ln[at + _X1],
+                ln[at + _X2],
+                ln[at + _X3],
+            )
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _lane_substep_pass(ln, first, m, hs):  # pragma: no cover - compiled
+    """One RK4 substep of ``hs`` [s] and the stops for the ``m`` columns of a block from ``first`` (vectorised)."""
+    for col in range(m):
+        at = np.uint64(first + col)
+        y, v, p1, p2 = rk4_substep(
+            ln[at + _Y], ln[at + _V], ln[at + _P1], ln[at + _P2], hs, ln[at + _U], ln[at + _QKU],
+            ln[at + _Q2F], ln[at + _Q1B], ln[at + _S1], ln[at + _S2], ln[at + _BETA], ln[at + _VOL1],
+            ln[at + _VOL2], ln[at + _FR], ln[at + _VM], ln[at + _CLI], ln[at + _M],
+            ln[at + _S0], ln[at + _S1L], ln[at + _S2L], ln[at + _S3],
+            ln[at + _M0], ln[at + _M1], ln[at + _M2], ln[at + _M3],
+            ln[at + _E0], ln[at + _E1], ln[at + _E2], ln[at + _E3],
+        )  # fmt: skip
+        y, v, p1, p2, hit = project(
+            y, v, p1, p2, ln[at + _YMIN], ln[at + _YMAX], ln[at + _PCH], ln[at + _PRL], ln[at + _HIT] != 0.0
+        )
+        ln[at + _Y], ln[at + _V], ln[at + _P1], ln[at + _P2] = y, v, p1, p2
+        ln[at + _HIT] = 1.0 if hit else 0.0
+        # the next substep starts where this one ends
+        ln[at + _S0], ln[at + _S1L], ln[at + _S2L], ln[at + _S3] = (
+            ln[at + _E0],
+            ln[at + _E1],
+            ln[at + _E2],
+            ln[at + _E3],
+        )
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -636,54 +693,8 @@ def _ideal_step_rows(lo, hi, pending, b, tpl, cfg, action, cols):  # pragma: no 
                         else:
                             ln[at + _E0], ln[at + _E1], ln[at + _E2], ln[at + _E3] = fa, la, lb, lc
             if not exact:  # mid-step and end by rotation, over the block's columns
-                for s in range(2):
-                    # vectorised: the five signals (their code once), as plant._loads_now sums them
-                    for col in range(stop - start):
-                        at = np.uint64(first + col)
-                        fa = la = lb = lc = 0.0
-                        for g in range(len(DISTURBANCE_NAMES)):
-                            r = (
-                                0.0
-                                if g < 2
-                                else (ln[at + _R0] if g == 2 else (ln[at + _R1] if g == 3 else ln[at + _R2]))
-                            )
-                            x = _lane_signal(ln, at, g, r, True)
-                            fa = x if g == 0 else (fa + x if g == 1 else fa)  # f_ext = fe + fh
-                            la = x if g == 2 else la
-                            lb = x if g == 3 else lb
-                            lc = x if g == 4 else lc
-                        ln[at + _X0], ln[at + _X1], ln[at + _X2], ln[at + _X3] = fa, la, lb, lc
-                    for col in range(stop - start):
-                        at = np.uint64(first + col)
-                        to = at + (_M0 if s == 0 else _E0)
-                        ln[to], ln[to + _W1], ln[to + _W2], ln[to + _W3] = (
-                            ln[at + _X0],
-                            ln[at + _X1],
-                            ln[at + _X2],
-                            ln[at + _X3],
-                        )
-            for col in range(stop - start):
-                at = np.uint64(first + col)
-                y, v, p1, p2 = rk4_substep(
-                    ln[at + _Y], ln[at + _V], ln[at + _P1], ln[at + _P2], hs, ln[at + _U], ln[at + _QKU],
-                    ln[at + _Q2F], ln[at + _Q1B], ln[at + _S1], ln[at + _S2], ln[at + _BETA], ln[at + _VOL1],
-                    ln[at + _VOL2], ln[at + _FR], ln[at + _VM], ln[at + _CLI], ln[at + _M],
-                    ln[at + _S0], ln[at + _S1L], ln[at + _S2L], ln[at + _S3],
-                    ln[at + _M0], ln[at + _M1], ln[at + _M2], ln[at + _M3],
-                    ln[at + _E0], ln[at + _E1], ln[at + _E2], ln[at + _E3],
-                )  # fmt: skip
-                y, v, p1, p2, hit = project(
-                    y, v, p1, p2, ln[at + _YMIN], ln[at + _YMAX], ln[at + _PCH], ln[at + _PRL], ln[at + _HIT] != 0.0
-                )
-                ln[at + _Y], ln[at + _V], ln[at + _P1], ln[at + _P2] = y, v, p1, p2
-                ln[at + _HIT] = 1.0 if hit else 0.0
-                # the next substep starts where this one ends
-                ln[at + _S0], ln[at + _S1L], ln[at + _S2L], ln[at + _S3] = (
-                    ln[at + _E0],
-                    ln[at + _E1],
-                    ln[at + _E2],
-                    ln[at + _E3],
-                )
+                _lane_loads_pass(ln, first, stop - start)
+            _lane_substep_pass(ln, first, stop - start, hs)
         for i in range(start, stop):
             if pending[i]:  # started its next episode in the first pass
                 b.reward[i] = 0.0
@@ -802,7 +813,8 @@ _step_all = {True: BatchKernel(_step_rows, _step_threaded), False: BatchKernel(_
 _ideal_env_step_all = BatchKernel(_ideal_env_step_rows, _ideal_env_step_threaded)
 #: The batch sizes that the ideal loop in passes over lanes (:func:`_ideal_step_rows`) steps,
 #: ``LANES_FROM <= n <= LANES_UP_TO``. Below, its vectorised passes gain little and its
-#: compilation (about 7 s more on a cold cache) would weigh on a single env's first step;
+#: compilation (17 G instructions more on a cold cache than the loop one env at a time) would
+#: weigh on a single env's first step;
 #: above, the lanes (1.1 KB an env) and the records no longer fit the L3 cache together and
 #: the lanes' memory traffic costs more than the passes save (N = 8192: 0.83 x the loop one
 #: env at a time, measured with benchmarks/compare.py).
