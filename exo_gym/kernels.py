@@ -48,7 +48,7 @@ from exo_gym.references import paper_reference
 from exo_gym.rng import STEP_STREAM, mix64, uniform
 from exo_gym.scenarios import draw_random, initial_state_on_reference
 from exo_gym.sensing import delayed_command, measure
-from exo_gym.signals import N_SINES, PHASOR_RESEED_PERIODS, SIGNAL_WIDTH, rotated_term
+from exo_gym.signals import N_SINES, SIGNAL_WIDTH, rotated_term
 from exo_gym.task import INFO_BOOL, INFO_FIELDS, INFO_INT, INFO_REAL, assess, is_terminal, reward_of, write_observation
 from exo_gym.tiers import TIERS, draw_tier
 
@@ -668,9 +668,8 @@ def _ideal_step_rows(lo, hi, pending, b, tpl, cfg, action, cols):  # pragma: no 
             if not exact:
                 # the load sinusoids: seeded as plant.start_period_loads says, into the record; the
                 # lanes take them from it when they are not at period k (a first step, a reseed)
-                seed = k % PHASOR_RESEED_PERIODS == 0 or st.phasor_k != k
-                start_period_loads(st, b.sig[i], k, t0, hs, exact)
-                if seed or ln[at + _PHK] != k:
+                seeded = start_period_loads(st, b.sig[i], k, t0, hs, exact)
+                if seeded or ln[at + _PHK] != k:
                     _lanes_from_phasors(ln, at, st, b.sig[i])
         for j in range(nsub):
             if exact or j == 0:  # by sin (every stage time), or the period's start: one env at a time

@@ -156,9 +156,12 @@ def start_period_loads(st, sig, k, t0, hs, exact):  # pragma: no cover - compile
     Seeds the rotated sinusoids (``st.load_phasor``) with ``sin`` at the first period, every
     :data:`~exo_gym.signals.PHASOR_RESEED_PERIODS` periods and whenever the record was not
     advanced to period k by the previous one (``st.phasor_k``); nothing with ``exact``.
+    Returns whether it seeded them.
     """
-    if not exact and (k % PHASOR_RESEED_PERIODS == 0 or st.phasor_k != k):
+    seed = not exact and (k % PHASOR_RESEED_PERIODS == 0 or st.phasor_k != k)
+    if seed:
         _seed_loads(sig, st.load_phasor, t0, 0.5 * hs)
+    return seed
 
 
 @nb.njit(cache=True, inline="always")
