@@ -42,7 +42,16 @@ arccosine, the reward's logarithm). This script
    against threaded on the same batch, at each batch size, next to the batch's records and
    this CPU's caches: the step is bound by memory once the records outgrow the shared cache.
 
-Usage: ``python benchmarks/kernel_limit.py [--n 1024] [--seconds 2] [--tier realistic|none] [--asm | --scaling 256,1024,4096,16384]``
+9. with ``--instructions``, counts the instructions of an env-step with ``perf stat`` (user space,
+   the difference of two run lengths of the engine in child processes, one thread, so the
+   start-up and the compilation cancel; the engine's Python at each step stays, spread over
+   the batch, so take N = 1024 or more), on ``random`` and on the tier, once
+   as shipped and once on a copy of the sources in which libm's transcendentals of the step
+   are replaced by a few multiplies and adds (:data:`NO_TRANSCENDENTALS`; a measurement only):
+   the difference is their share of the instructions. Needs Linux ``perf``; compiles four
+   kernels afresh (a few minutes).
+
+Usage: ``python benchmarks/kernel_limit.py [--n 1024] [--seconds 2] [--tier realistic|none] [--asm | --scaling 256,1024,4096,16384 | --instructions]``
 (pin to one core: ``taskset -c 0``). Pendulum-v1's rate in the same process is printed as
 the yardstick.
 """
@@ -487,6 +496,138 @@ def pendulum_rate(seconds: float) -> float:
     return k / (time.perf_counter() - t)
 
 
+#: Text replacements (file, shipped text, stand-in) that take libm's transcendentals out of an
+#: env-step, for ``--instructions``: the rod angle's arccosine, the reference linkage's cosine and
+#: sine (a Taylor polynomial, so the reference stays near its shape), the reward's logarithm, and
+#: on the chain the linkage's arccosine, the passive knee moment's three exponentials and the
+#: spool lag's exponential. The episodes end about as often (the script prints the autoresets).
+NO_TRANSCENDENTALS: tuple[tuple[str, str, str], ...] = (
+    ("geometry.py", "return math.acos(min(1.0, max(-1.0, c))) + offset", "return min(1.0, max(-1.0, c)) + offset"),
+    (
+        "geometry.py",
+        "    r = math.sqrt(l5 * l5 + l6 * l6 - b * math.cos(phi))\n"
+        "    dr = b * math.sin(phi) * dtheta / (2.0 * r)\n"
+        "    ddr = b * (math.cos(phi) * dtheta * dtheta + math.sin(phi) * ddtheta) / (2.0 * r) - dr * dr / r",
+        "    p2 = phi * phi\n"
+        "    cp = 1.0 - p2 * 0.5 * (1.0 - p2 * (1.0 / 12.0) * (1.0 - p2 * (1.0 / 30.0) * (1.0 - p2 * (1.0 / 56.0))))\n"
+        "    sp = phi * (1.0 - p2 * (1.0 / 6.0) * (1.0 - p2 * 0.05 * (1.0 - p2 * (1.0 / 42.0) * (1.0 - p2 * (1.0 / 72.0)))))\n"
+        "    r = math.sqrt(l5 * l5 + l6 * l6 - b * cp)\n"
+        "    dr = b * sp * dtheta / (2.0 * r)\n"
+        "    ddr = b * (cp * dtheta * dtheta + sp * ddtheta) / (2.0 * r) - dr * dr / r",
+    ),
+    ("task.py", "(-math.log(1.0 - z2))", "(z2 + 0.5 * z2 * z2)"),
+    (
+        "plant.py",
+        "        th = math.acos(c) + cfg.theta_offset_rad\n",
+        "        th = (1.5707963 - c) + cfg.theta_offset_rad\n",
+    ),
+    (
+        "plant.py",
+        "math.exp(1.800 - 0.0352 * theta_deg + 0.0217 * hip_deg)",
+        "(1.800 - 0.0352 * theta_deg + 0.0217 * hip_deg)",
+    ),
+    (
+        "plant.py",
+        "math.exp(-3.971 + 0.0495 * theta_deg - 0.0128 * hip_deg)",
+        "(-3.971 + 0.0495 * theta_deg - 0.0128 * hip_deg)",
+    ),
+    ("plant.py", "math.exp(2.220 - 0.150 * theta_deg)", "(2.220 - 0.150 * theta_deg)"),
+    ("plant.py", "return target - d * math.exp(-s / tau)", "return target - d * (1.0 - s / tau)"),
+)
+
+_COUNT_CHILD = """
+import sys
+import numpy as np
+from exo_gym.engine import Engine
+from exo_gym.env import make_config
+n, steps, scenario = int(sys.argv[1]), int(sys.argv[2]), sys.argv[3]
+e = Engine(n, make_config(scenario), 20000)
+e.reset(list(range(n)), np.random.default_rng(0))
+actions = np.random.default_rng(0).uniform(-1.0, 1.0, (64, n))
+for i in range(steps):
+    e.step_next_step(actions[i & 63])
+print(int(e.b.episodes.sum()), sys.modules["exo_gym"].__file__)
+"""
+
+
+def _source_copy(replace: bool) -> Path:
+    """A copy of ``exo_gym`` in a new temporary directory, with :data:`NO_TRANSCENDENTALS` applied if ``replace``."""
+    import shutil
+    import tempfile
+
+    tmp = Path(tempfile.mkdtemp(prefix="exo-gym-instr-"))
+    shutil.copytree(Path(exo_gym.__file__).parent, tmp / "exo_gym", ignore=shutil.ignore_patterns("__pycache__"))
+    if replace:
+        for name, old, new in NO_TRANSCENDENTALS:
+            path = tmp / "exo_gym" / name
+            text = path.read_text()
+            if old not in text:
+                raise RuntimeError(f"--instructions: exo_gym/{name} no longer holds {old.splitlines()[0].strip()!r}")
+            path.write_text(text.replace(old, new, 1))
+    return tmp
+
+
+def _count(tree: Path, n: int, steps: int, scenario: str) -> tuple[int, int]:
+    """(user-space instructions, episodes started) of a child process stepping ``steps`` times."""
+    import subprocess
+    import sys
+
+    env = {**os.environ, "PYTHONPATH": str(tree), "NUMBA_NUM_THREADS": "1", "EXO_GYM_NUM_THREADS": "1"}
+    cmd = [
+        "perf",
+        "stat",
+        "-x,",
+        "-e",
+        "instructions:u",
+        sys.executable,
+        "-c",
+        _COUNT_CHILD,
+        str(n),
+        str(steps),
+        scenario,
+    ]
+    run = subprocess.run(
+        cmd, capture_output=True, text=True, env=env, check=True, cwd=tree
+    )  # cwd: not this checkout's exo_gym
+    counts = [line.split(",")[0] for line in run.stderr.splitlines() if "instructions" in line]
+    if not counts or not counts[0].isdigit():
+        raise RuntimeError(f"--instructions: perf stat printed no instruction count:\n{run.stderr[-2000:]}")
+    episodes, where = run.stdout.split()[-2:]
+    if not where.startswith(str(tree)):
+        raise RuntimeError(f"--instructions: the child imported exo_gym from {where}, not from the copy {tree}")
+    return int(counts[0]), int(episodes)
+
+
+def instruction_counts(n: int, tier: str) -> None:
+    """Instructions an env-step, as shipped and without libm's transcendentals, on ``random`` and ``tier``."""
+    import shutil
+
+    if shutil.which("perf") is None:
+        raise SystemExit("--instructions needs Linux perf (perf stat) on the PATH")
+    scenarios = ["random"] + ([] if tier == "none" else [tier])
+    print(f"instructions an env-step (perf stat, user space, one thread, N = {n}; random actions, autoresets)")
+    print(f"{'scenario':16s}{'as shipped':>12s}{'no libm':>10s}{'in libm':>10s}{'share':>8s}  autoresets an env-step")
+    trees = {flag: _source_copy(flag) for flag in (False, True)}
+    try:
+        for scenario in scenarios:
+            per_step, resets = {}, {}
+            short, long = (200, 1200) if scenario == "random" else (50, 300)
+            for flag, tree in trees.items():
+                _count(tree, n, 3, scenario)  # compile into the copy's cache first
+                i1, r1 = _count(tree, n, short, scenario)
+                i2, r2 = _count(tree, n, long, scenario)
+                per_step[flag] = (i2 - i1) / ((long - short) * n)
+                resets[flag] = (r2 - r1) / ((long - short) * n)
+            share = per_step[False] - per_step[True]
+            print(
+                f"{scenario:16s}{per_step[False]:12,.0f}{per_step[True]:10,.0f}{share:10,.0f}{share / per_step[False]:8.0%}"
+                f"  {resets[False]:.4f} / {resets[True]:.4f}"
+            )
+    finally:
+        for tree in trees.values():
+            shutil.rmtree(tree, ignore_errors=True)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--n", type=int, default=1024, help="envs in the batch (default 1024)")
@@ -498,7 +639,17 @@ def main() -> None:
         metavar="SIZES",
         help="only measure serial against threaded stepping at these batch sizes (comma-separated, e.g. 256,1024,4096,16384)",
     )
+    p.add_argument(
+        "--instructions",
+        action="store_true",
+        help="only count an env-step's instructions with perf, as shipped and without libm's transcendentals",
+    )
     a = p.parse_args()
+    if a.instructions:
+        if a.n < 1:
+            p.error(f"--n must be >= 1, got {a.n}")
+        instruction_counts(a.n, a.tier)
+        return
     if a.asm:
         vector_ops()
         return

@@ -100,3 +100,37 @@ def test_the_ideal_stepping_loop_is_vectorised():
     m = re.search(r"double arithmetic (\d+) scalar, (\d+) packed", res.stdout)
     assert m, res.stdout
     assert int(m.group(2)) >= 200, res.stdout  # the RK4 substep and the loads' rotations, 8 envs an instruction
+
+
+def test_the_instruction_counts_stand_ins_still_match_the_sources():
+    """Each text ``kernel_limit.py --instructions`` replaces is in the sources, once, and the copy differs."""
+    limit = _load("kernel_limit")
+    for name, old, new in limit.NO_TRANSCENDENTALS:
+        text = (ROOT / "exo_gym" / name).read_text()
+        assert text.count(old) == 1, (name, old.splitlines()[0])
+        assert not any(f"math.{f}(" in new for f in ("cos", "sin", "acos", "log", "exp"))
+    tree = limit._source_copy(True)
+    try:
+        changed = [
+            p.name for p in (tree / "exo_gym").glob("*.py") if p.read_text() != (ROOT / "exo_gym" / p.name).read_text()
+        ]
+        assert sorted(changed) == ["geometry.py", "plant.py", "task.py"]
+        assert not list((tree / "exo_gym").rglob("__pycache__"))
+    finally:
+        import shutil
+
+        shutil.rmtree(tree)
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(__import__("shutil").which("perf") is None, reason="needs Linux perf")
+def test_kernel_limit_counts_the_instructions_in_libm():
+    res = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "kernel_limit.py"), "--instructions"],  # N = 1024: a step's Python is spread thin
+        capture_output=True, text=True, timeout=1200,
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr[-2000:]
+    rows = {line.split()[0]: line.split() for line in res.stdout.splitlines()[2:]}
+    for scenario in ("random", "realistic"):
+        shipped, without, in_libm = (int(v.replace(",", "")) for v in rows[scenario][1:4])
+        assert shipped > without > 0 and in_libm == shipped - without  # the stand-ins take instructions out
