@@ -47,7 +47,9 @@ def delayed_command(st, act, u_cmd, k):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, inline="always")
-def _channel(value, noise_std, key, counter, offset, q, fault_offset, frozen, dropped, st, c, dropout):  # pragma: no cover
+def _channel(
+    value, noise_std, key, counter, offset, q, fault_offset, frozen, dropped, st, c, dropout
+):  # pragma: no cover
     r = value + offset + fault_offset
     if noise_std > 0.0:
         r += noise_std * normal(key, counter)
@@ -113,7 +115,9 @@ def measure(st, sen, f, t, k, key, dt, first, cfg):  # pragma: no cover - compil
             st.p2_lag += g * (p2 - st.p2_lag)
         p1, p2 = st.p1_lag, st.p2_lag
     drop = sen.pressure_dropout_reading_pa
-    p1s = _channel(p1, sen.pressure_noise_pa, key, base + 2, sen.pressure_offset_bore_pa, 0.0, ao, afz, adr, st, 1, drop)
+    p1s = _channel(
+        p1, sen.pressure_noise_pa, key, base + 2, sen.pressure_offset_bore_pa, 0.0, ao, afz, adr, st, 1, drop
+    )
     p2s = _channel(p2, sen.pressure_noise_pa, key, base + 4, sen.pressure_offset_rod_pa, 0.0, bo, bfz, bdr, st, 2, drop)
     hold = pdr and sen.hold_velocity_on_dropout != 0.0
     if sen.velocity_filter_hz == 0.0:
