@@ -29,6 +29,7 @@ import platform
 import subprocess
 import sys
 import time
+import warnings
 
 import gymnasium as gym
 import numpy as np
@@ -258,6 +259,8 @@ def main() -> None:
         print(_vector_1024(args.worker))
         return
     sec = 0.3 if args.quick else 2.0
+    # the realistic rows step the v0 tier on purpose (the rows' history; --v1 sets v1 against v0)
+    warnings.filterwarnings("ignore", message=r".*is out of date", category=DeprecationWarning)
     rows: dict[str, float | None] = {}
 
     def show(name: str, value: float | None, note: str = "") -> None:
@@ -305,16 +308,16 @@ def main() -> None:
         closed_open_ratio(10 if args.quick else 40),
     )
     real = single_env_rate(exo_gym.REALISTIC_ENV_ID, sec)
-    show("realistic tier: single env, gym.make, random actions", real)
+    show("realistic tier (v0): single env, gym.make, random actions", real)
     show("  ratio realistic / Pendulum", real / pend)
     venv = gym.make_vec(exo_gym.REALISTIC_ENV_ID, num_envs=1024, vectorization_mode="vector_entry_point")
-    show("realistic tier: native vector env, N = 1024", vector_rate(venv, sec))
+    show("realistic tier (v0): native vector env, N = 1024", vector_rate(venv, sec))
     show(
         "  multiple of Pendulum-v1, alternating blocks (target >= 50)",
         pendulum_multiple(exo_gym.REALISTIC_ENV_ID, 10 if args.quick else 40, steps=33),
     )
     show(
-        "realistic tier: closed loop + batched blf-ftc, N = 1024",
+        "realistic tier (v0): closed loop + batched blf-ftc, N = 1024",
         closed_loop_rate(1024, sec, env_id=exo_gym.REALISTIC_ENV_ID),
     )
     alone, both = concurrent_rate(max(sec, 1.0) * 2)
