@@ -2,7 +2,7 @@
 
 Prints env-steps per second of
 
-* the single env through ``gym.make`` vs gymnasium's ``Pendulum-v1`` (issue 2 target:
+* the single env through ``gym.make`` vs gymnasium's ``Pendulum-v1`` (target:
   ratio >= 0.5), both with pre-drawn uniform random actions and reset on episode end;
 * the native vector env at N = 1, 64, 1024, 8192 (target at 1024: >= 2e6), and at 1024 its
   multiple of Pendulum-v1 from alternating blocks (target >= 100; the realistic tier's >= 50);

@@ -348,7 +348,7 @@ def test_batch_stepped_past_termination_stays_finite_and_bounded(which):
     assert not b.info["nonfinite"].any()
 
 
-# --- issue 8: a reset that raises changes nothing; one argument check for every front end ----------------------
+# --- a reset that raises changes nothing; one argument check for every front end ----------------------
 
 _FAILING = {"plant": PlantParams(mass_kg=20.0), "faults": "bad"}  # a valid option, then a bad one
 

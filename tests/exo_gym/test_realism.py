@@ -1,4 +1,4 @@
-"""Issue 9 acceptance: the realistic chain (valve, delay, sensors, limb, new faults) and the tiers.
+"""The realistic chain (valve, delay, sensors, limb, new faults) and the tiers.
 
 Each element is checked against an independent statement of what it should do (an
 analytic response, a hand computation, a replica of a documented filter) or against
