@@ -608,6 +608,32 @@ def integrate_period(st, k, t0, dt, nsub, u, plant, sig, r0, r1, r2, exact):  # 
 
 
 @nb.njit(cache=True, inline="always")
+def rk4_stage_state(q, hs, y, v, p1, p2, ky, kv, ka, kb):  # pragma: no cover - compiled
+    """Classical RK4 stage ``q`` (0-3) of a step of length ``hs`` [s]: (h, y, v, P1, P2) where it is evaluated.
+
+    ``h`` is the stage's offset into the step (0, hs/2, hs/2, hs); the state is the step's start
+    plus h times the previous stage's slope ``(ky, kv, ka, kb)``. Shared by every RK4 integrator.
+    """
+    first = q == 0
+    h = 0.0 if first else (hs if q == 3 else 0.5 * hs)
+    return (
+        h, y if first else y + h * ky, v if first else v + h * kv, p1 if first else p1 + h * ka,
+        p2 if first else p2 + h * kb,
+    )  # fmt: skip
+
+
+@nb.njit(cache=True, inline="always")
+def rk4_slope_sums(q, sy, sv, sa, sb, ky, kv, ka, kb):  # pragma: no cover - compiled
+    """The sums k1 + 2 k2 + 2 k3 + k4 (left to right) after stage ``q``'s slope ``(ky, kv, ka, kb)``."""
+    first = q == 0
+    w = 2.0 if q == 1 or q == 2 else 1.0
+    return (
+        ky if first else sy + w * ky, kv if first else sv + w * kv, ka if first else sa + w * ka,
+        kb if first else sb + w * kb,
+    )  # fmt: skip
+
+
+@nb.njit(cache=True, inline="always")
 def rk4_substep(
     y, v, p1, p2, hs, u, q_ks_u, q2f, q1b, s1, s2, beta, vol1, vol2, friction, valve_model, cli, mass,
     f0, a0, b0, c0, f1, a1, b1, c1, f2, a2, b2, c2,
@@ -628,21 +654,16 @@ def rk4_substep(
     for q in range(4):
         first = q == 0
         last = q == 3
-        h = 0.0 if first else (hs if last else 0.5 * hs)
+        _, ys, vs, p1s, p2s = rk4_stage_state(q, hs, y, v, p1, p2, ky, kv, ka, kb)
         fa = f0 if first else (f2 if last else f1)
         la = a0 if first else (a2 if last else a1)
         lb = b0 if first else (b2 if last else b1)
         lc = c0 if first else (c2 if last else c1)
         ky, kv, ka, kb = derivatives_of(
-            y if first else y + h * ky, v if first else v + h * kv, p1 if first else p1 + h * ka,
-            p2 if first else p2 + h * kb, u, q_ks_u, q2f, q1b, q_ks_u, s1, s2, beta, vol1, vol2, friction,
-            valve_model, fa, la, lb, lc, cli, mass,
+            ys, vs, p1s, p2s, u, q_ks_u, q2f, q1b, q_ks_u, s1, s2, beta, vol1, vol2, friction, valve_model,
+            fa, la, lb, lc, cli, mass,
         )  # fmt: skip
-        w = 2.0 if q == 1 or q == 2 else 1.0
-        sy = ky if first else sy + w * ky
-        sv = kv if first else sv + w * kv
-        sa = ka if first else sa + w * ka
-        sb = kb if first else sb + w * kb
+        sy, sv, sa, sb = rk4_slope_sums(q, sy, sv, sa, sb, ky, kv, ka, kb)
     c = hs / 6.0
     return y + c * sy, v + c * sv, p1 + c * sa, p2 + c * sb
 
@@ -740,8 +761,7 @@ def integrate_period_chain(
         ky = kv = ka = kb = 0.0  # the previous stage's slope
         sy = sv = sa = sb = 0.0  # k1 + 2 k2 + 2 k3 + k4, summed left to right
         for q in range(4):
-            first = q == 0
-            h = 0.0 if first else (hs if q == 3 else 0.5 * hs)
+            h, ys, vs, p1s, p2s = rk4_stage_state(q, hs, y, v, p1, p2, ky, kv, ka, kb)
             if exact:  # at each stage time as t0 + j hs + h (the mid-step twice: the same value)
                 if q != 2:
                     fa, la, lb, lc = _loads_exact(sig, t + h, r0, r1, r2)
@@ -749,15 +769,8 @@ def integrate_period_chain(
                 fa, la, lb, lc = _loads_now(sig, ph, r0, r1, r2, q != 0)
             if q != 2:  # stages 2 and 3 share their time (mid-step), so their opening
                 q_in = _flow_opening(s + h, st, u, stuck, act, cfg)
-            ky, kv, ka, kb = _stage(
-                y if first else y + h * ky, v if first else v + h * kv, p1 if first else p1 + h * ka,
-                p2 if first else p2 + h * kb, q_in, cli, plant, limb, cfg, fa, la, lb, lc, v1, k, wearer, tau_w,
-            )  # fmt: skip
-            w = 2.0 if q == 1 or q == 2 else 1.0
-            sy = ky if first else sy + w * ky
-            sv = kv if first else sv + w * kv
-            sa = ka if first else sa + w * ka
-            sb = kb if first else sb + w * kb
+            ky, kv, ka, kb = _stage(ys, vs, p1s, p2s, q_in, cli, plant, limb, cfg, fa, la, lb, lc, v1, k, wearer, tau_w)
+            sy, sv, sa, sb = rk4_slope_sums(q, sy, sv, sa, sb, ky, kv, ka, kb)
         c = hs / 6.0
         y += c * sy
         v += c * sv
